@@ -1,0 +1,422 @@
+//! An emulator of the autopilot's side of the protocol.
+//!
+//! [`EmulatorCore`] is sans-IO: bytes in at a given time, response bytes out. It applies
+//! CTRL_INPUT only for the axes whose `ctrl` bits are set, only while the RC's serial
+//! switch is on and only until the command times out; it performs the motor start/stop
+//! stick gesture; it answers polls from the vehicle state the simulator writes into it;
+//! and it can corrupt, drop or withhold bytes. [`serve`] runs it over any async stream
+//! (a `tokio::io::duplex` or a pseudo-terminal).
+
+use std::sync::{Arc, Mutex};
+
+use bytes::BytesMut;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
+
+use super::codec::{
+    ctrl, encode_frame, flight_mode, pd, poll, CtrlInput, HostDecoder, HostMessage, ImuCalcData,
+    LlStatus, RcData,
+};
+
+/// Behaviour settings of the emulated autopilot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EmulatorConfig {
+    /// Serial commands older than this no longer apply (the RC takes over again).
+    pub command_timeout_s: f64,
+    /// How long the start/stop gesture must be held.
+    pub gesture_hold_s: f64,
+    /// The RC pilot's thrust stick while serial control is not in effect (0…4095).
+    pub rc_thrust: i16,
+}
+
+impl Default for EmulatorConfig {
+    fn default() -> Self {
+        EmulatorConfig {
+            command_timeout_s: 0.2,
+            gesture_hold_s: 0.5,
+            rc_thrust: 0,
+        }
+    }
+}
+
+/// Injected link faults.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LinkFaults {
+    /// Probability per byte (either direction) of a flipped bit.
+    pub byte_error_rate: f64,
+    /// Probability that a requested frame is not sent.
+    pub frame_drop_rate: f64,
+    /// Neither answer nor accept anything.
+    pub silent: bool,
+}
+
+/// What the physics (or a test) says about the vehicle.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct VehicleState {
+    pub roll_rad: f64,
+    pub pitch_rad: f64,
+    pub yaw_rad: f64,
+    pub battery_v: f64,
+    pub height_m: f64,
+    pub climb_mps: f64,
+}
+
+/// The stick values in effect, after the serial/RC selection.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct EffectiveSticks {
+    pub pitch: i16,
+    pub roll: i16,
+    pub yaw: i16,
+    pub thrust: i16,
+    pub motors_on: bool,
+}
+
+const GESTURE_YAW: i16 = 2000;
+const GESTURE_THRUST_MAX: i16 = 100;
+
+/// Sans-IO emulator state.
+#[derive(Debug)]
+pub struct EmulatorCore {
+    cfg: EmulatorConfig,
+    decoder: HostDecoder,
+    rx: BytesMut,
+    pub vehicle: VehicleState,
+    pub serial_switch_on: bool,
+    pub faults: LinkFaults,
+    motors_on: bool,
+    last_ctrl: Option<(CtrlInput, f64)>,
+    /// Start time and direction (−1 start, +1 stop) of a gesture being held.
+    gesture: Option<(f64, i8)>,
+    gesture_released: bool,
+    rng: ChaCha8Rng,
+}
+
+impl EmulatorCore {
+    pub fn new(cfg: EmulatorConfig, seed: u64) -> Self {
+        EmulatorCore {
+            cfg,
+            decoder: HostDecoder::default(),
+            rx: BytesMut::with_capacity(256),
+            vehicle: VehicleState {
+                battery_v: 12.4,
+                ..Default::default()
+            },
+            serial_switch_on: true,
+            faults: LinkFaults::default(),
+            motors_on: false,
+            last_ctrl: None,
+            gesture: None,
+            gesture_released: true,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+        }
+    }
+
+    pub fn motors_on(&self) -> bool {
+        self.motors_on
+    }
+
+    pub fn decode_stats(&self) -> super::codec::DecodeStats {
+        self.decoder.stats
+    }
+
+    fn corrupt(&mut self, bytes: &mut [u8]) {
+        if self.faults.byte_error_rate <= 0.0 {
+            return;
+        }
+        for b in bytes.iter_mut() {
+            if self.rng.random_bool(self.faults.byte_error_rate.min(1.0)) {
+                *b ^= 1 << self.rng.random_range(0..8);
+            }
+        }
+    }
+
+    fn serial_active(&self, now_s: f64) -> bool {
+        self.serial_switch_on
+            && self
+                .last_ctrl
+                .is_some_and(|(_, t)| now_s - t <= self.cfg.command_timeout_s)
+    }
+
+    /// Feeds bytes from the host; returns the bytes the autopilot sends back.
+    pub fn receive(&mut self, bytes: &[u8], now_s: f64) -> BytesMut {
+        let mut out = BytesMut::new();
+        if self.faults.silent {
+            return out;
+        }
+        let mut incoming = bytes.to_vec();
+        self.corrupt(&mut incoming);
+        self.rx.extend_from_slice(&incoming);
+        while let Some(msg) = self.decoder.decode(&mut self.rx) {
+            match msg {
+                HostMessage::Ctrl(c) => {
+                    self.last_ctrl = Some((c, now_s));
+                    self.update_gesture(now_s);
+                }
+                HostMessage::Poll(mask) => self.answer_poll(mask, &mut out),
+            }
+        }
+        let start = 0;
+        self.corrupt(&mut out[start..]);
+        out
+    }
+
+    fn answer_poll(&mut self, mask: u16, out: &mut BytesMut) {
+        let v = self.vehicle;
+        let mut send = |core: &mut Self, descriptor: u8, payload: &[u8]| {
+            if core.faults.frame_drop_rate > 0.0
+                && core.rng.random_bool(core.faults.frame_drop_rate.min(1.0))
+            {
+                return;
+            }
+            encode_frame(descriptor, payload, out);
+        };
+        if mask & poll::LL_STATUS != 0 {
+            let mut mode = 0x01; // attitude mode
+            if self.serial_switch_on {
+                mode |= flight_mode::SERIAL_ENABLED;
+            }
+            if self.last_ctrl.is_some() && self.serial_switch_on {
+                mode |= flight_mode::SERIAL_ACTIVE;
+            }
+            let s = LlStatus {
+                battery_voltage_1_mv: (v.battery_v * 1000.0).round().clamp(0.0, i16::MAX as f64)
+                    as i16,
+                cpu_load: 1000,
+                compass_enabled: 1,
+                flying: self.motors_on as u8,
+                motors_on: self.motors_on as u8,
+                flight_mode: mode,
+                ..LlStatus::default()
+            };
+            send(self, pd::LL_STATUS, &s.encode());
+        }
+        if mask & poll::IMU_CALCDATA != 0 {
+            let mdeg = |r: f64| (r.to_degrees() * 1000.0).round() as i32;
+            let imu = ImuCalcData {
+                angle_nick_mdeg: mdeg(v.pitch_rad),
+                angle_roll_mdeg: mdeg(v.roll_rad),
+                angle_yaw_mdeg: mdeg(v.yaw_rad.rem_euclid(std::f64::consts::TAU)),
+                height_mm: (v.height_m * 1000.0).round() as i32,
+                dheight_mmps: (v.climb_mps * 1000.0).round() as i32,
+                acc_z_calib: 10000,
+                ..ImuCalcData::default()
+            };
+            send(self, pd::IMU_CALCDATA, &imu.encode());
+        }
+        if mask & poll::RC_DATA != 0 {
+            let mut rc = RcData {
+                lock: 1,
+                ..RcData::default()
+            };
+            rc.channels_out = [
+                2047,
+                2047,
+                self.cfg.rc_thrust.max(0) as u16,
+                2047,
+                0,
+                0,
+                0,
+                0,
+            ];
+            rc.channels_out[4] = if self.serial_switch_on { 4095 } else { 0 };
+            rc.channels_in = rc.channels_out;
+            send(self, pd::RC_DATA, &rc.encode());
+        }
+    }
+
+    /// The motor gesture: thrust at minimum and full yaw held for `gesture_hold_s`;
+    /// −yaw starts, +yaw stops (the AscTec HL SDK's convention). It must be released
+    /// before it can act again.
+    fn update_gesture(&mut self, now_s: f64) {
+        let s = self.sticks_at(now_s);
+        let dir = if s.thrust < GESTURE_THRUST_MAX && s.yaw <= -GESTURE_YAW {
+            -1
+        } else if s.thrust < GESTURE_THRUST_MAX && s.yaw >= GESTURE_YAW {
+            1
+        } else {
+            0
+        };
+        if dir == 0 {
+            self.gesture = None;
+            self.gesture_released = true;
+            return;
+        }
+        match self.gesture {
+            Some((t0, d)) if d == dir => {
+                if self.gesture_released && now_s - t0 >= self.cfg.gesture_hold_s {
+                    self.motors_on = dir < 0;
+                    self.gesture_released = false;
+                }
+            }
+            _ => self.gesture = Some((now_s, dir)),
+        }
+    }
+
+    fn sticks_at(&self, now_s: f64) -> EffectiveSticks {
+        let rc = EffectiveSticks {
+            thrust: self.cfg.rc_thrust,
+            motors_on: self.motors_on,
+            ..Default::default()
+        };
+        match self.last_ctrl {
+            Some((c, _)) if self.serial_active(now_s) => {
+                let pick =
+                    |bit: i16, serial: i16, rc: i16| if c.ctrl & bit != 0 { serial } else { rc };
+                EffectiveSticks {
+                    pitch: pick(ctrl::PITCH, c.pitch.clamp(-2047, 2047), rc.pitch),
+                    roll: pick(ctrl::ROLL, c.roll.clamp(-2047, 2047), rc.roll),
+                    yaw: pick(ctrl::YAW, c.yaw.clamp(-2047, 2047), rc.yaw),
+                    thrust: pick(ctrl::THRUST, c.thrust.clamp(0, 4095), rc.thrust),
+                    motors_on: self.motors_on,
+                }
+            }
+            _ => rc,
+        }
+    }
+
+    /// The stick values the attitude controller follows now.
+    pub fn effective_sticks(&mut self, now_s: f64) -> EffectiveSticks {
+        self.sticks_at(now_s)
+    }
+
+    /// Stops the motors at once (crash or touchdown of the simulated vehicle).
+    pub fn force_motors_off(&mut self) {
+        self.motors_on = false;
+    }
+}
+
+/// Serves the emulator over a byte stream until the stream closes. Times are seconds
+/// since `origin` on tokio's clock (so paused-time tests work).
+pub async fn serve<S>(
+    mut stream: S,
+    core: Arc<Mutex<EmulatorCore>>,
+    origin: tokio::time::Instant,
+) -> std::io::Result<()>
+where
+    S: AsyncRead + AsyncWrite + Unpin,
+{
+    let mut buf = [0u8; 256];
+    loop {
+        let n = stream.read(&mut buf).await?;
+        if n == 0 {
+            return Ok(());
+        }
+        let now_s = origin.elapsed().as_secs_f64();
+        let reply = core
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .receive(&buf[..n], now_s);
+        if !reply.is_empty() {
+            stream.write_all(&reply).await?;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::codec::{encode_ctrl_input, encode_poll, VehicleDecoder, VehicleMessage};
+    use super::*;
+
+    fn send(core: &mut EmulatorCore, c: CtrlInput, t: f64) -> BytesMut {
+        core.receive(&encode_ctrl_input(&c), t)
+    }
+
+    #[test]
+    fn applies_only_selected_axes_while_the_switch_is_on() {
+        let mut core = EmulatorCore::new(
+            EmulatorConfig {
+                rc_thrust: 1000,
+                ..Default::default()
+            },
+            1,
+        );
+        let c = CtrlInput {
+            pitch: 300,
+            roll: -400,
+            yaw: 50,
+            thrust: 2500,
+            ctrl: ctrl::PITCH | ctrl::THRUST,
+        };
+        send(&mut core, c, 0.0);
+        let s = core.effective_sticks(0.01);
+        assert_eq!((s.pitch, s.roll, s.yaw, s.thrust), (300, 0, 0, 2500));
+        core.serial_switch_on = false;
+        let s = core.effective_sticks(0.02);
+        assert_eq!((s.pitch, s.thrust), (0, 1000));
+    }
+
+    #[test]
+    fn commands_time_out_to_rc() {
+        let mut core = EmulatorCore::new(EmulatorConfig::default(), 1);
+        send(
+            &mut core,
+            CtrlInput {
+                thrust: 2000,
+                ctrl: ctrl::ALL_AXES,
+                ..Default::default()
+            },
+            0.0,
+        );
+        assert_eq!(core.effective_sticks(0.1).thrust, 2000);
+        assert_eq!(core.effective_sticks(0.5).thrust, 0);
+    }
+
+    #[test]
+    fn gesture_starts_and_stops_the_motors() {
+        let mut core = EmulatorCore::new(EmulatorConfig::default(), 1);
+        let start = CtrlInput {
+            yaw: -2047,
+            ctrl: ctrl::YAW | ctrl::THRUST,
+            ..Default::default()
+        };
+        for i in 0..=30 {
+            send(&mut core, start, i as f64 * 0.02);
+        }
+        assert!(core.motors_on());
+        // Still held: nothing more happens; after release a stop gesture stops them.
+        send(
+            &mut core,
+            CtrlInput {
+                ctrl: ctrl::YAW | ctrl::THRUST,
+                ..Default::default()
+            },
+            0.7,
+        );
+        let stop = CtrlInput { yaw: 2047, ..start };
+        for i in 0..=30 {
+            send(&mut core, stop, 0.8 + i as f64 * 0.02);
+        }
+        assert!(!core.motors_on());
+    }
+
+    #[test]
+    fn answers_polls_with_decodable_frames() {
+        let mut core = EmulatorCore::new(EmulatorConfig::default(), 1);
+        core.vehicle.battery_v = 11.8;
+        core.vehicle.roll_rad = 0.1;
+        let mut out = core.receive(
+            &encode_poll(poll::LL_STATUS | poll::IMU_CALCDATA | poll::RC_DATA),
+            0.0,
+        );
+        let mut d = VehicleDecoder::default();
+        let mut got = Vec::new();
+        while let Some(m) = d.decode(&mut out) {
+            got.push(m);
+        }
+        assert_eq!(got.len(), 3);
+        assert!(got
+            .iter()
+            .any(|m| matches!(m, VehicleMessage::LlStatus(s) if s.battery_voltage_1_mv == 11800)));
+        assert!(got
+            .iter()
+            .any(|m| matches!(m, VehicleMessage::ImuCalc(i) if i.angle_roll_mdeg == 5730)));
+    }
+
+    #[test]
+    fn silent_autopilot_answers_nothing() {
+        let mut core = EmulatorCore::new(EmulatorConfig::default(), 1);
+        core.faults.silent = true;
+        assert!(core.receive(&encode_poll(poll::LL_STATUS), 0.0).is_empty());
+    }
+}

@@ -1,0 +1,40 @@
+//! The AscTec AutoPilot over its stock serial protocol.
+
+pub mod codec;
+pub mod emulator;
+pub mod link;
+
+use codec::{CtrlInput, DecodeStats, ImuCalcData, LlStatus, RcData};
+
+/// What the flight stack asks of the autopilot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AutopilotRequest {
+    /// Stick command for the axes selected in `ctrl`.
+    Sticks(CtrlInput),
+    /// Run the motor start gesture until the motors run.
+    StartMotors,
+    /// Run the motor stop gesture until the motors stop.
+    StopMotors,
+    /// Clear all serial control bits: the RC pilot flies.
+    Release,
+}
+
+/// The latest telemetry and link statistics.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct AutopilotTelemetry {
+    pub connected: bool,
+    /// Telemetry arrived within the timeout.
+    pub link_ok: bool,
+    pub ll_status: Option<LlStatus>,
+    pub imu: Option<ImuCalcData>,
+    /// Sample time of `imu`.
+    pub imu_t_s: f64,
+    pub rc: Option<RcData>,
+    pub last_rx_s: f64,
+    pub last_command: Option<CtrlInput>,
+    pub commands_sent: u64,
+    pub acks: u64,
+    pub reconnects: u64,
+    pub gestures_failed: u64,
+    pub decode: DecodeStats,
+}

@@ -1,0 +1,378 @@
+//! Pose estimation: from up to four unordered IR spots to the camera's position in the
+//! pattern frame and the UAV's yaw.
+//!
+//! Two methods share identification and the validity decision:
+//! - [`Method::Paper`]: the original closed form ([`paper`]);
+//! - [`Method::Refined`] (default): exact bearings from the calibrated camera, P3P on
+//!   L, R, F with T choosing the branch ([`p3p`]), then Gauss–Newton on all four
+//!   reprojection errors with the IMU/servo gravity direction as an optional prior
+//!   ([`refine`]).
+//!
+//! Everything here is pure and allocation-free per frame.
+
+pub mod geometry;
+pub mod identify;
+pub mod p3p;
+pub mod paper;
+pub mod refine;
+
+use nalgebra::{Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+
+use geometry::{body_yaw_from_camera, camera_down_vector, CameraModel, Led};
+use identify::{collect, identify, Identified, IdentifyError, Spot};
+use p3p::PoseCandidate;
+use refine::Problem;
+
+/// Which estimator runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    Paper,
+    #[default]
+    Refined,
+}
+
+/// Estimator settings (config section `[estimator]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EstimatorConfig {
+    pub method: Method,
+    pub camera: CameraModel,
+    /// Pixel noise of the sensor before its integer rounding, 1σ.
+    pub pixel_sigma_px: f64,
+    /// 1σ of the gravity direction from IMU and servos.
+    pub prior_sigma_deg: f64,
+    /// Largest accepted χ² of the reprojection (and prior) residuals.
+    pub max_chi2: f64,
+    /// Frames scoring below this paper confidence are rejected.
+    pub min_confidence: f64,
+    pub min_distance_m: f64,
+    pub max_distance_m: f64,
+    pub max_iterations: usize,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        EstimatorConfig {
+            method: Method::Refined,
+            camera: CameraModel::default(),
+            pixel_sigma_px: 0.5,
+            prior_sigma_deg: 2.0,
+            max_chi2: 25.0,
+            min_confidence: 50.0,
+            min_distance_m: 0.10,
+            max_distance_m: 3.0,
+            max_iterations: 6,
+        }
+    }
+}
+
+/// One frame's input: the sensor's slots (already in image convention) and, when known,
+/// the servo angles and the UAV's roll and pitch.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Observation {
+    pub spots: [Option<Spot>; 4],
+    pub pan_rad: f64,
+    pub tilt_rad: f64,
+    /// IMU roll and pitch (aerospace convention), radians.
+    pub attitude_rad: Option<(f64, f64)>,
+}
+
+/// A pose estimate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    /// Camera position in the pattern frame, metres.
+    pub position_m: Vector3<f64>,
+    /// UAV yaw, counter-clockwise from facing the pattern along −x, radians.
+    pub yaw_rad: f64,
+    /// Per-axis 1σ of the position, metres.
+    pub position_std_m: Vector3<f64>,
+    /// RMS reprojection residual, pixels.
+    pub residual_px: f64,
+    /// The paper's confidence value (100 = perfect).
+    pub confidence: f64,
+    /// Number of spots used.
+    pub spots_used: usize,
+}
+
+/// Why a frame gave no valid pose.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum EstimateError {
+    #[error("{0} spots visible")]
+    TooFewSpots(usize),
+    #[error("identification failed: {0}")]
+    Identify(#[from] IdentifyError),
+    #[error("paper method: {0}")]
+    Paper(#[from] paper::PaperError),
+    #[error("no pose fits the spots")]
+    NoSolution,
+    #[error("residuals too large (χ² = {chi2:.1}): a spot is not where an LED could be")]
+    Outlier { chi2: f64 },
+    #[error("confidence {0:.0} below the threshold")]
+    LowConfidence(f64),
+    #[error("distance {0:.2} m outside the operating range")]
+    OutOfRange(f64),
+    #[error("estimate is behind the pattern")]
+    BehindPattern,
+}
+
+/// The estimator: configuration plus nothing else — each frame is independent.
+#[derive(Debug, Clone)]
+pub struct Estimator {
+    cfg: EstimatorConfig,
+    /// σ of one normalised coordinate including the sensor's integer rounding.
+    sigma_norm: f64,
+    rho: f64,
+}
+
+const WORLD: [Led; 4] = [Led::L, Led::R, Led::T, Led::F];
+
+impl Estimator {
+    pub fn new(cfg: EstimatorConfig) -> Self {
+        let sigma_px = (cfg.pixel_sigma_px.powi(2) + 1.0 / 12.0).sqrt();
+        Estimator {
+            sigma_norm: sigma_px / cfg.camera.focal_px,
+            rho: 1.0 / cfg.camera.focal_px,
+            cfg,
+        }
+    }
+
+    pub fn config(&self) -> &EstimatorConfig {
+        &self.cfg
+    }
+
+    /// Estimates the pose from one frame.
+    pub fn estimate(&self, obs: &Observation) -> Result<Estimate, EstimateError> {
+        let (pts, n) = collect(&obs.spots);
+        let est = match (self.cfg.method, n) {
+            (Method::Paper, 4) => self.paper(&pts, obs)?,
+            (Method::Refined, 4) => self.refined_four(&pts, obs)?,
+            (Method::Refined, 3) if obs.attitude_rad.is_some() => self.refined_three(&pts, obs)?,
+            (_, n) => return Err(EstimateError::TooFewSpots(n)),
+        };
+        self.check_range(&est)?;
+        Ok(est)
+    }
+
+    fn check_range(&self, est: &Estimate) -> Result<(), EstimateError> {
+        let d = est.position_m.norm();
+        if !d.is_finite() || d < self.cfg.min_distance_m || d > self.cfg.max_distance_m {
+            return Err(EstimateError::OutOfRange(d));
+        }
+        if est.position_m.x <= 0.0 {
+            return Err(EstimateError::BehindPattern);
+        }
+        if est.confidence < self.cfg.min_confidence {
+            return Err(EstimateError::LowConfidence(est.confidence));
+        }
+        Ok(())
+    }
+
+    fn paper(&self, pts: &[Vector2<f64>; 4], obs: &Observation) -> Result<Estimate, EstimateError> {
+        let id = identify(pts)?;
+        let angles = paper::image_angles(&id, self.rho);
+        let p = paper::position(&angles)?;
+        Ok(Estimate {
+            position_m: p,
+            yaw_rad: geometry::wrap_angle(paper::yaw(
+                &p,
+                &id,
+                self.cfg.camera.principal_u_px,
+                self.rho,
+                obs.pan_rad,
+            )),
+            // The paper gives no uncertainty; report its own ~5 % figure per axis.
+            position_std_m: Vector3::repeat(0.05 * p.norm()),
+            residual_px: f64::NAN,
+            confidence: paper::confidence(&p, &id, self.rho),
+            spots_used: 4,
+        })
+    }
+
+    fn down_prior(&self, obs: &Observation) -> Option<(Vector3<f64>, f64)> {
+        obs.attitude_rad.map(|(roll, pitch)| {
+            (
+                camera_down_vector(roll, pitch, obs.pan_rad, obs.tilt_rad),
+                self.cfg.prior_sigma_deg.to_radians(),
+            )
+        })
+    }
+
+    /// Four spots: identification, P3P on L, R, F with T picking the branch, refinement.
+    /// If the paper's assignment does not fit, T and F swapped is tried (a camera below
+    /// the LED plane sees F above the L–R line).
+    fn refined_four(
+        &self,
+        pts: &[Vector2<f64>; 4],
+        obs: &Observation,
+    ) -> Result<Estimate, EstimateError> {
+        let id = identify(pts)?;
+        let prior = self.down_prior(obs);
+        let first = self.fit_four(&id, prior);
+        let best = match first {
+            Some((pose, chi2)) if chi2 <= self.cfg.max_chi2 => Some((pose, chi2, id)),
+            _ => {
+                let swapped = Identified {
+                    t: id.f,
+                    f: id.t,
+                    ..id
+                };
+                let second = self.fit_four(&swapped, prior).map(|(p, c)| (p, c, swapped));
+                match (first.map(|(p, c)| (p, c, id)), second) {
+                    (Some(a), Some(b)) => Some(if a.1 <= b.1 { a } else { b }),
+                    (a, b) => a.or(b),
+                }
+            }
+        };
+        let (refined, chi2, id) = best.ok_or(EstimateError::NoSolution)?;
+        if chi2 > self.cfg.max_chi2 {
+            return Err(EstimateError::Outlier { chi2 });
+        }
+        Ok(self.finish(&refined, &id, obs, 4))
+    }
+
+    fn normalized(&self, id: &Identified) -> [Vector2<f64>; 4] {
+        let cam = &self.cfg.camera;
+        [id.l, id.r, id.t, id.f].map(|p| cam.normalize(p.x, p.y))
+    }
+
+    fn fit_four(
+        &self,
+        id: &Identified,
+        prior: Option<(Vector3<f64>, f64)>,
+    ) -> Option<(refine::Refined, f64)> {
+        let image = self.normalized(id);
+        let world = WORLD.map(Led::position_m);
+        let bearing = |m: &Vector2<f64>| Vector3::new(m.x, m.y, 1.0).normalize();
+        // Solve with L, R, F (the best-conditioned triple); T ranks the branches.
+        let candidates = p3p::solve(
+            &[bearing(&image[0]), bearing(&image[1]), bearing(&image[3])],
+            &[world[0], world[1], world[3]],
+        );
+        let problem = Problem {
+            world: &world,
+            image: &image,
+            sigma_norm: self.sigma_norm,
+            down_prior: prior,
+        };
+        let start = candidates
+            .as_slice()
+            .iter()
+            .map(|c| (refine::cost(&problem, c), *c))
+            .filter(|(c, _)| c.is_finite())
+            .min_by(|a, b| a.0.total_cmp(&b.0))?
+            .1;
+        let r = refine::refine(&problem, start, self.cfg.max_iterations)?;
+        Some((r, r.chi2))
+    }
+
+    /// Three spots with the IMU prior: every choice of the missing LED is tried; the
+    /// assignment of the remaining three follows the paper's rule.
+    fn refined_three(
+        &self,
+        pts: &[Vector2<f64>; 4],
+        obs: &Observation,
+    ) -> Result<Estimate, EstimateError> {
+        let prior = self.down_prior(obs);
+        let mut s = [pts[0], pts[1], pts[2]];
+        if s.iter().any(|p| !p.x.is_finite() || !p.y.is_finite()) {
+            return Err(IdentifyError::NonFinite.into());
+        }
+        s.sort_unstable_by(|a, b| a.x.total_cmp(&b.x));
+        let (left, mid, right) = (s[0], s[1], s[2]);
+        let (upper, lower) = if mid.y <= right.y {
+            (mid, right)
+        } else {
+            (right, mid)
+        };
+        let (upper_l, lower_l) = if left.y <= mid.y {
+            (left, mid)
+        } else {
+            (mid, left)
+        };
+        let hypotheses: [([Led; 3], [Vector2<f64>; 3]); 4] = [
+            ([Led::L, Led::F, Led::R], [left, mid, right]),
+            ([Led::L, Led::T, Led::R], [left, mid, right]),
+            ([Led::L, Led::T, Led::F], [left, upper, lower]),
+            ([Led::R, Led::T, Led::F], [right, upper_l, lower_l]),
+        ];
+        let mut best: Option<(refine::Refined, [Led; 3], [Vector2<f64>; 3])> = None;
+        for (leds, px) in hypotheses {
+            let cam = &self.cfg.camera;
+            let image = px.map(|p| cam.normalize(p.x, p.y));
+            let world = leds.map(Led::position_m);
+            let bearings = image.map(|m| Vector3::new(m.x, m.y, 1.0).normalize());
+            let problem = Problem {
+                world: &world,
+                image: &image,
+                sigma_norm: self.sigma_norm,
+                down_prior: prior,
+            };
+            let candidates = p3p::solve(&bearings, &world);
+            let Some(start) = candidates
+                .as_slice()
+                .iter()
+                .map(|c| (refine::cost(&problem, c), *c))
+                .filter(|(c, p)| c.is_finite() && p.centre.x > 0.0)
+                .min_by(|a, b| a.0.total_cmp(&b.0))
+            else {
+                continue;
+            };
+            if let Some(r) = refine::refine(&problem, start.1, self.cfg.max_iterations) {
+                if best.as_ref().is_none_or(|b| r.chi2 < b.0.chi2) {
+                    best = Some((r, leds, px));
+                }
+            }
+        }
+        let (r, leds, px) = best.ok_or(EstimateError::NoSolution)?;
+        if r.chi2 > self.cfg.max_chi2 {
+            return Err(EstimateError::Outlier { chi2: r.chi2 });
+        }
+        // Confidence needs all four; the missing spot is predicted from the pose.
+        let mut full = [Vector2::zeros(); 4];
+        for (i, led) in WORLD.iter().enumerate() {
+            full[i] = match leds.iter().position(|l| l == led) {
+                Some(k) => px[k],
+                None => self
+                    .cfg
+                    .camera
+                    .project(&(r.pose.rotation * (led.position_m() - r.pose.centre)))
+                    .unwrap_or(px[0]),
+            };
+        }
+        let id = Identified {
+            l: full[0],
+            r: full[1],
+            t: full[2],
+            f: full[3],
+        };
+        Ok(self.finish(&r, &id, obs, 3))
+    }
+
+    fn finish(
+        &self,
+        r: &refine::Refined,
+        id: &Identified,
+        obs: &Observation,
+        used: usize,
+    ) -> Estimate {
+        let pose: &PoseCandidate = &r.pose;
+        let cov = r.covariance;
+        let residual_dims = (2 * used) as f64;
+        Estimate {
+            position_m: pose.centre,
+            yaw_rad: body_yaw_from_camera(&pose.rotation, obs.pan_rad, obs.tilt_rad),
+            position_std_m: Vector3::new(
+                cov[(0, 0)].sqrt(),
+                cov[(1, 1)].sqrt(),
+                cov[(2, 2)].sqrt(),
+            ),
+            residual_px: (r.chi2 / residual_dims).sqrt()
+                * self.sigma_norm
+                * self.cfg.camera.focal_px,
+            confidence: paper::confidence(&pose.centre, id, self.rho),
+            spots_used: used,
+        }
+    }
+}
