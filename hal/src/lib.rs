@@ -13,5 +13,6 @@
 
 pub mod asctec;
 pub mod camera;
+pub mod servo;
 
 pub mod time;

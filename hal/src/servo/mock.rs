@@ -1,0 +1,138 @@
+//! A mock servo pair: the output follows the pulse at a limited slew rate, and its
+//! potentiometer reads with noise. Implements both [`PwmOutput`] and [`AngleFeedback`]
+//! through a shared state so the same `ServoPanTilt` code runs over it.
+
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use super::{AngleFeedback, PwmOutput, ServoCalibration, ServoError};
+use crate::time::Seconds;
+
+#[derive(Debug)]
+struct Axis {
+    cal: ServoCalibration,
+    target_rad: f64,
+    angle_rad: f64,
+    enabled: bool,
+}
+
+#[derive(Debug)]
+struct State {
+    axes: [Axis; 2],
+    last_s: Option<Seconds>,
+    noise_rad: f64,
+    /// Physical slew rate of the servo (not the commanded limit), rad/s.
+    slew_rad_s: f64,
+    rng: ChaCha8Rng,
+}
+
+impl State {
+    fn advance(&mut self, now_s: Seconds) {
+        let dt = self.last_s.map_or(0.0, |t| (now_s - t).max(0.0));
+        self.last_s = Some(now_s);
+        for a in &mut self.axes {
+            if a.enabled {
+                let step = self.slew_rad_s * dt;
+                a.angle_rad += (a.target_rad - a.angle_rad).clamp(-step, step);
+            }
+        }
+    }
+}
+
+/// The shared mock; [`MockServos::output`] gives the two PWM outputs.
+#[derive(Debug, Clone)]
+pub struct MockServos {
+    state: Arc<Mutex<State>>,
+}
+
+/// One PWM output of the mock.
+#[derive(Debug, Clone)]
+pub struct MockPwm {
+    state: Arc<Mutex<State>>,
+    axis: usize,
+}
+
+impl MockServos {
+    /// `slew_dps`: physical speed (SG90: ~600 °/s); `noise_deg`: pot noise 1σ.
+    pub fn new(pan: ServoCalibration, tilt: ServoCalibration, slew_dps: f64, noise_deg: f64, seed: u64) -> Self {
+        let axis = |cal| Axis { cal, target_rad: 0.0, angle_rad: 0.0, enabled: false };
+        MockServos {
+            state: Arc::new(Mutex::new(State {
+                axes: [axis(pan), axis(tilt)],
+                last_s: None,
+                noise_rad: noise_deg.to_radians(),
+                slew_rad_s: slew_dps.to_radians(),
+                rng: ChaCha8Rng::seed_from_u64(seed),
+            })),
+        }
+    }
+
+    pub fn output(&self, axis: usize) -> MockPwm {
+        MockPwm { state: self.state.clone(), axis }
+    }
+
+    /// True angles (pan, tilt) at `now_s`, without noise.
+    pub fn true_angles(&self, now_s: Seconds) -> (f64, f64) {
+        let mut s = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        s.advance(now_s);
+        (s.axes[0].angle_rad, s.axes[1].angle_rad)
+    }
+
+    pub fn enabled(&self) -> (bool, bool) {
+        let s = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        (s.axes[0].enabled, s.axes[1].enabled)
+    }
+}
+
+impl PwmOutput for MockPwm {
+    fn set_pulse(&mut self, pulse: Duration) -> Result<(), ServoError> {
+        let mut s = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        let a = &mut s.axes[self.axis];
+        a.target_rad = a.cal.angle_for(pulse);
+        a.enabled = true;
+        Ok(())
+    }
+
+    fn disable(&mut self) -> Result<(), ServoError> {
+        self.state.lock().unwrap_or_else(|e| e.into_inner()).axes[self.axis].enabled = false;
+        Ok(())
+    }
+}
+
+impl AngleFeedback for MockServos {
+    fn read(&mut self, _commanded: (f64, f64), now_s: Seconds) -> Result<(f64, f64), ServoError> {
+        use rand_distr::{Distribution, Normal};
+        let mut s = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        s.advance(now_s);
+        let n = Normal::new(0.0, s.noise_rad.max(1e-12)).expect("positive σ");
+        let (p, t) = (s.axes[0].angle_rad, s.axes[1].angle_rad);
+        Ok((p + n.sample(&mut s.rng), t + n.sample(&mut s.rng)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{PanTilt, ServoPanTilt};
+    use super::*;
+
+    #[test]
+    fn follows_at_the_slew_rate_and_reads_back() {
+        let cal = ServoCalibration::default();
+        let mock = MockServos::new(cal, cal, 600.0, 0.0, 1);
+        let mut pt = ServoPanTilt::new((mock.output(0), cal), (mock.output(1), cal), mock.clone(), (0.0, 0.0));
+        pt.safe_pose(0.0).unwrap();
+        // Commanded slew limit 400 °/s: after 0.1 s at most 40° commanded.
+        for i in 1..=10 {
+            let t = i as f64 * 0.01;
+            mock.true_angles(t);
+            pt.command(1.0, 0.0, t).unwrap();
+        }
+        let (pan, _) = mock.true_angles(0.2);
+        assert!((pan - 40f64.to_radians()).abs() < 0.02, "{}", pan.to_degrees());
+        let m = pt.measured(0.2).unwrap();
+        assert!((m.pan_rad - pan).abs() < 1e-9);
+    }
+}
