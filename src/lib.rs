@@ -1,6 +1,11 @@
 //! irland: take-off, tracking and landing of a small UAV on a moving carrier vehicle,
 //! guided by a PixArt IR camera watching four LEDs.
 //!
-//! Stages of the data flow, one module each: [`estimate`] (spots → pose).
+//! Stages of the data flow, one module each: [`estimate`] (spots → pose, relative
+//! motion), [`mission`] (the flight state machine), [`control`] (PIDs, hover thrust,
+//! pan/tilt, safety clamp), [`stack`] (the per-frame flight stack shared by the daemon and
+//! the simulator), [`sim`] (the simulated world).
 
+pub mod control;
 pub mod estimate;
+pub mod mission;

@@ -12,6 +12,7 @@
 
 pub mod geometry;
 pub mod identify;
+pub mod motion;
 pub mod p3p;
 pub mod paper;
 pub mod refine;

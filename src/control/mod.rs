@@ -1,0 +1,370 @@
+//! Controllers: position PIDs (roll/pitch with a second-derivative term), a height PID
+//! around the adaptive hover thrust, a yaw PID keeping the nose on the pattern, the
+//! pan/tilt loop, setpoint ramps, and the one safety clamp.
+
+pub mod pan_tilt;
+pub mod pid;
+pub mod ramp;
+pub mod safety;
+pub mod thrust;
+
+use irland_hal::asctec::codec::{ctrl, CtrlInput};
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use crate::estimate::geometry::wrap_angle;
+use crate::estimate::motion::MotionState;
+use crate::mission::Flight;
+use pid::{Pid, PidGains};
+use safety::STICK_PER_DEG;
+use thrust::{HoverThrust, HoverThrustConfig};
+
+pub const GRAVITY_MPS2: f64 = 9.81;
+
+/// Stick scaling and sign of the autopilot's inputs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StickConfig {
+    /// Yaw-rate stick units per degree per second (AscTec: 1000/120).
+    pub yaw_stick_per_dps: f64,
+    /// Flip a stick's sign to match the autopilot's convention (see docs/conventions.md).
+    pub invert_pitch: bool,
+    pub invert_roll: bool,
+    pub invert_yaw: bool,
+    /// Trims added to every command, stick units.
+    pub trim_pitch: i16,
+    pub trim_roll: i16,
+    pub trim_yaw: i16,
+}
+
+impl Default for StickConfig {
+    fn default() -> Self {
+        StickConfig {
+            yaw_stick_per_dps: 1000.0 / 120.0,
+            invert_pitch: false,
+            invert_roll: false,
+            invert_yaw: false,
+            trim_pitch: 0,
+            trim_roll: 0,
+            trim_yaw: 0,
+        }
+    }
+}
+
+/// Controller tunables (config section `[control]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControlConfig {
+    /// Horizontal position → acceleration (m → m/s²).
+    pub xy: PidGains,
+    /// Height → thrust stick units around the hover thrust.
+    pub z: PidGains,
+    /// Yaw error → yaw rate (rad → rad/s).
+    pub yaw: PidGains,
+    pub hover: HoverThrustConfig,
+    /// Use the motion filter's velocity and carrier acceleration (feed-forward); off
+    /// flies the paper's pure feedback on the raw estimate.
+    pub feed_forward: bool,
+    /// Extra thrust during the take-off, stick units.
+    pub takeoff_boost: f64,
+    /// Time from a frame's sample to the autopilot acting on the command, seconds.
+    pub latency_s: f64,
+    pub sticks: StickConfig,
+}
+
+impl Default for ControlConfig {
+    fn default() -> Self {
+        ControlConfig {
+            xy: PidGains {
+                kp: 6.0,
+                ki: 1.0,
+                kd: 3.6,
+                kdd: 0.0,
+                i_limit: 1.5,
+                out_limit: 3.5,
+            },
+            z: PidGains {
+                kp: 1100.0,
+                ki: 0.0,
+                kd: 450.0,
+                kdd: 0.0,
+                i_limit: 0.0,
+                out_limit: 900.0,
+            },
+            yaw: PidGains {
+                kp: 2.5,
+                ki: 0.8,
+                kd: 0.0,
+                kdd: 0.0,
+                i_limit: 1.2,
+                out_limit: 2.5,
+            },
+            hover: HoverThrustConfig::default(),
+            feed_forward: true,
+            takeoff_boost: 150.0,
+            latency_s: 0.02,
+            sticks: StickConfig::default(),
+        }
+    }
+}
+
+impl ControlConfig {
+    /// The paper's configuration: pure feedback with the second-derivative term.
+    pub fn paper() -> Self {
+        let d = ControlConfig::default();
+        ControlConfig {
+            xy: PidGains {
+                kp: 5.0,
+                ki: 0.6,
+                kd: 3.2,
+                kdd: 0.15,
+                i_limit: 1.5,
+                out_limit: 3.5,
+            },
+            feed_forward: false,
+            ..d
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        for (k, g) in [("xy", &self.xy), ("z", &self.z), ("yaw", &self.yaw)] {
+            g.validate().map_err(|e| format!("control.{k}: {e}"))?;
+        }
+        if !(0.0..=0.5).contains(&self.latency_s) {
+            return Err("control.latency_s must be within 0–0.5".into());
+        }
+        if !(self.hover.min < self.hover.initial && self.hover.initial < self.hover.max) {
+            return Err("control.hover: need min < initial < max".into());
+        }
+        Ok(())
+    }
+}
+
+/// What the controller knows this step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlInput {
+    pub now_s: f64,
+    /// Relative motion (filtered or raw), pattern frame.
+    pub motion: Option<MotionState>,
+    /// UAV yaw in the pattern frame.
+    pub yaw_rad: Option<f64>,
+    /// The mission is airborne and above the deck (hover thrust may adapt).
+    pub adapt_hover: bool,
+    pub flight: Flight,
+}
+
+/// Converts the mission's flight request into stick commands.
+#[derive(Debug, Clone)]
+pub struct FlightController {
+    pub cfg: ControlConfig,
+    pid_x: Pid,
+    pid_y: Pid,
+    pid_z: Pid,
+    pid_yaw: Pid,
+    hover: HoverThrust,
+    boosted: bool,
+}
+
+impl FlightController {
+    pub fn new(cfg: ControlConfig) -> Self {
+        FlightController {
+            pid_x: Pid::new(cfg.xy),
+            pid_y: Pid::new(cfg.xy),
+            pid_z: Pid::new(cfg.z),
+            pid_yaw: Pid::new(cfg.yaw),
+            hover: HoverThrust::new(cfg.hover),
+            boosted: false,
+            cfg,
+        }
+    }
+
+    pub fn hover_thrust(&self) -> f64 {
+        self.hover.value()
+    }
+
+    /// Resets integrators and the hover estimate (motors off).
+    pub fn reset(&mut self) {
+        for p in [
+            &mut self.pid_x,
+            &mut self.pid_y,
+            &mut self.pid_z,
+            &mut self.pid_yaw,
+        ] {
+            p.reset();
+        }
+        self.hover = HoverThrust::new(self.cfg.hover);
+        self.boosted = false;
+    }
+
+    fn sticks(&self, pitch_deg: f64, roll_deg: f64, yaw_dps: f64, thrust: f64) -> CtrlInput {
+        let s = &self.cfg.sticks;
+        let sign = |inv: bool| if inv { -1.0 } else { 1.0 };
+        let to_i16 = |v: f64| v.round().clamp(-32768.0, 32767.0) as i16;
+        CtrlInput {
+            pitch: to_i16(sign(s.invert_pitch) * pitch_deg * STICK_PER_DEG)
+                .saturating_add(s.trim_pitch),
+            roll: to_i16(sign(s.invert_roll) * roll_deg * STICK_PER_DEG)
+                .saturating_add(s.trim_roll),
+            yaw: to_i16(sign(s.invert_yaw) * yaw_dps * s.yaw_stick_per_dps)
+                .saturating_add(s.trim_yaw),
+            thrust: to_i16(thrust.clamp(0.0, 4095.0)),
+            ctrl: ctrl::ALL_AXES,
+        }
+    }
+
+    /// Acceleration the UAV itself produces at attitude (roll, pitch) and yaw, pattern
+    /// frame (for the motion filter's prediction).
+    pub fn own_acceleration(roll_rad: f64, pitch_rad: f64, yaw_rad: f64) -> Vector3<f64> {
+        let a_fwd = -GRAVITY_MPS2 * pitch_rad.tan();
+        let a_right = GRAVITY_MPS2 * roll_rad.tan();
+        let (s, c) = yaw_rad.sin_cos();
+        // forward = (−cos ψ, −sin ψ), right = (−sin ψ, cos ψ) in the pattern frame
+        Vector3::new(-c * a_fwd - s * a_right, -s * a_fwd + c * a_right, 0.0)
+    }
+
+    /// One control step; returns the stick command before the safety clamp.
+    pub fn step(&mut self, inp: &ControlInput) -> CtrlInput {
+        let now = inp.now_s;
+        match inp.flight {
+            Flight::Position {
+                setpoint,
+                thrust_scale,
+            } => match (inp.motion, inp.yaw_rad) {
+                (Some(m), Some(yaw)) => {
+                    self.position(&m, yaw, setpoint, thrust_scale, inp.adapt_hover, now)
+                }
+                _ => self.level(0.0),
+            },
+            Flight::Level { thrust_offset } => self.level(thrust_offset),
+            Flight::Off | Flight::StartMotors | Flight::StopMotors | Flight::Release => {
+                self.reset();
+                CtrlInput::default()
+            }
+        }
+    }
+
+    fn level(&self, thrust_offset: f64) -> CtrlInput {
+        self.sticks(0.0, 0.0, 0.0, self.hover.value() + thrust_offset)
+    }
+
+    fn position(
+        &mut self,
+        m: &MotionState,
+        yaw: f64,
+        sp: Vector3<f64>,
+        thrust_scale: f64,
+        adapt: bool,
+        now: f64,
+    ) -> CtrlInput {
+        let e = sp - m.position_m;
+        let ff = self.cfg.feed_forward;
+        let rate = |i: usize| ff.then_some(-m.velocity_mps[i]);
+        let mut a = Vector3::new(
+            self.pid_x.step(e.x, rate(0), now),
+            self.pid_y.step(e.y, rate(1), now),
+            0.0,
+        );
+        if ff {
+            a -= m.carrier_accel_mps2;
+        }
+        // Pattern-frame acceleration → body forward/right → tilt angles.
+        let (s, c) = yaw.sin_cos();
+        let a_fwd = -c * a.x - s * a.y;
+        let a_right = -s * a.x + c * a.y;
+        let pitch = -(a_fwd / GRAVITY_MPS2).atan();
+        let roll = (a_right / GRAVITY_MPS2).atan();
+
+        if !self.boosted {
+            self.hover.set(self.hover.value() + self.cfg.takeoff_boost);
+            self.boosted = true;
+        }
+        let t_h = self.hover.step(e.z, adapt, now);
+        let z_cmd = self.pid_z.step(e.z, ff.then_some(-m.velocity_mps.z), now);
+        let tilt_comp = 1.0 / (roll.cos() * pitch.cos()).sqrt().max(0.7);
+        let thrust = (t_h + z_cmd) * tilt_comp * thrust_scale.clamp(0.0, 1.0);
+
+        // Keep the nose on the pattern: the wanted yaw is the bearing of P.
+        let want = m.position_m.y.atan2(m.position_m.x);
+        let yaw_rate = self.pid_yaw.step(wrap_angle(want - yaw), None, now);
+        self.sticks(
+            pitch.to_degrees(),
+            roll.to_degrees(),
+            yaw_rate.to_degrees(),
+            thrust,
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(p: Vector3<f64>) -> MotionState {
+        MotionState {
+            position_m: p,
+            velocity_mps: Vector3::zeros(),
+            carrier_accel_mps2: Vector3::zeros(),
+            position_std_m: Vector3::repeat(0.01),
+        }
+    }
+
+    #[test]
+    fn too_far_from_the_pattern_pitches_forward() {
+        let mut c = FlightController::new(ControlConfig::default());
+        let inp = ControlInput {
+            now_s: 0.0,
+            motion: Some(state(Vector3::new(1.5, 0.0, 0.2))),
+            yaw_rad: Some(0.0),
+            adapt_hover: true,
+            flight: Flight::Position {
+                setpoint: Vector3::new(1.2, 0.0, 0.2),
+                thrust_scale: 1.0,
+            },
+        };
+        let out = c.step(&inp);
+        // Facing −x: moving towards the pattern is forward → nose down (negative pitch).
+        assert!(out.pitch < 0, "{out:?}");
+        assert_eq!(out.roll, 0);
+    }
+
+    #[test]
+    fn left_of_the_line_rolls_right_and_below_adds_thrust() {
+        let mut c = FlightController::new(ControlConfig::default());
+        let inp = ControlInput {
+            now_s: 0.0,
+            motion: Some(state(Vector3::new(1.2, -0.2, 0.1))),
+            yaw_rad: Some(0.0),
+            adapt_hover: true,
+            flight: Flight::Position {
+                setpoint: Vector3::new(1.2, 0.0, 0.2),
+                thrust_scale: 1.0,
+            },
+        };
+        let out = c.step(&inp);
+        // y = −0.2 is on the UAV's left (R at +y is on its right): roll right.
+        assert!(out.roll > 0, "{out:?}");
+        assert!(out.thrust as f64 > c.hover_thrust(), "{out:?}");
+    }
+
+    #[test]
+    fn own_acceleration_matches_the_tilt_mapping() {
+        // Nose down 5° while facing −x accelerates towards −x.
+        let a = FlightController::own_acceleration(0.0, -5f64.to_radians(), 0.0);
+        assert!(a.x < 0.0 && a.y.abs() < 1e-12);
+        let a = FlightController::own_acceleration(5f64.to_radians(), 0.0, 0.0);
+        assert!(a.y > 0.0);
+    }
+
+    #[test]
+    fn off_resets_and_commands_nothing() {
+        let mut c = FlightController::new(ControlConfig::default());
+        let inp = ControlInput {
+            now_s: 0.0,
+            motion: None,
+            yaw_rad: None,
+            adapt_hover: false,
+            flight: Flight::Off,
+        };
+        assert_eq!(c.step(&inp), CtrlInput::default());
+    }
+}

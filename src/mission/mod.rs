@@ -1,0 +1,913 @@
+//! The flight state machine: idle → start → departure → tracking → approach → landing →
+//! landed, with explicit handling of a lost pattern, aborts, the RC switch and disarm.
+//!
+//! Pure and synchronous: `step(input) -> output`, time passed in. Every transition
+//! carries its reason; the daemon and the simulator log them.
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+/// Mission states (the paper's, plus the failure handling).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum State {
+    /// On the deck, motors off, the RC pilot in charge.
+    Idle,
+    /// Motors starting and lifting off.
+    Start,
+    Departure,
+    Tracking,
+    Approach,
+    Landing,
+    /// Motors off on the deck.
+    Landed,
+    /// Pattern lost in flight: coasting, then hold/retry/sink per the strictness.
+    Lost,
+    /// The pilot switched serial control off; the daemon only watches.
+    Manual,
+}
+
+impl State {
+    pub fn name(self) -> &'static str {
+        match self {
+            State::Idle => "idle",
+            State::Start => "start",
+            State::Departure => "departure",
+            State::Tracking => "tracking",
+            State::Approach => "approach",
+            State::Landing => "landing",
+            State::Landed => "landed",
+            State::Lost => "lost",
+            State::Manual => "manual",
+        }
+    }
+
+    /// MAVLink custom_mode number of the state (documented in docs/groundstation.md).
+    pub fn number(self) -> u32 {
+        self as u32
+    }
+
+    pub fn airborne(self) -> bool {
+        matches!(
+            self,
+            State::Start
+                | State::Departure
+                | State::Tracking
+                | State::Approach
+                | State::Landing
+                | State::Lost
+        )
+    }
+}
+
+impl std::fmt::Display for State {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Operator commands (ground station or RC).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Command {
+    Takeoff,
+    Approach,
+    /// Back to tracking from departure, approach or landing (above the blind cut-off).
+    Abort,
+    /// Motors off now, wherever the UAV is.
+    Disarm,
+}
+
+/// What to do when the pattern stays lost past the coasting time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LostStrictness {
+    /// Hover level on the adaptive hover thrust and wait for the pattern.
+    #[default]
+    HoldAndReacquire,
+    /// Climb for a while to widen the view, up to `max_retries` times, then sink.
+    ClimbAndRetry,
+    /// Sink slowly and stop the motors.
+    Sink,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MissionConfig {
+    /// Start automatically (simulation and bench) instead of waiting for a command.
+    pub auto_takeoff: bool,
+    /// Start the approach this long after reaching the tracking position; negative: never.
+    pub auto_approach_s: f64,
+    /// Landing pad centre, metres from the pattern along x.
+    pub landing_x_m: f64,
+    /// Tracking position T, metres from the pattern along x.
+    pub tracking_x_m: f64,
+    /// Approach waypoint W this high above the landing position.
+    pub approach_height_m: f64,
+    /// Take-off climbs this high above the deck.
+    pub takeoff_height_m: f64,
+    /// LED plane above the deck surface.
+    pub pattern_height_above_deck_m: f64,
+    /// Camera above the bottom of the skids.
+    pub camera_height_above_skids_m: f64,
+    /// Setpoint ramp speed for departure and approach.
+    pub ramp_speed_mps: f64,
+    /// Descent speed of the landing setpoint.
+    pub landing_descent_mps: f64,
+    /// A goal counts as reached within this distance.
+    pub reached_tolerance_m: f64,
+    /// Below this height above the deck a lost pattern no longer stops the landing.
+    pub blind_landing_below_m: f64,
+    /// Below this height above the deck the thrust is cut stepwise.
+    pub thrust_cut_below_m: f64,
+    /// Pattern lost: coast on the motion estimate this long before reacting.
+    pub lost_coast_s: f64,
+    pub lost_strictness: LostStrictness,
+    pub max_retries: u32,
+    /// Lost this long in total: motors off.
+    pub lost_motors_off_s: f64,
+    /// No lift-off within this time after the motors started: motors off.
+    pub start_timeout_s: f64,
+}
+
+impl Default for MissionConfig {
+    fn default() -> Self {
+        MissionConfig {
+            auto_takeoff: false,
+            auto_approach_s: 10.0,
+            landing_x_m: 0.60,
+            tracking_x_m: 1.20,
+            approach_height_m: 0.15,
+            takeoff_height_m: 0.25,
+            pattern_height_above_deck_m: 0.10,
+            camera_height_above_skids_m: 0.08,
+            ramp_speed_mps: 0.35,
+            landing_descent_mps: 0.25,
+            reached_tolerance_m: 0.08,
+            blind_landing_below_m: 0.10,
+            thrust_cut_below_m: 0.03,
+            lost_coast_s: 0.4,
+            lost_strictness: LostStrictness::HoldAndReacquire,
+            max_retries: 2,
+            lost_motors_off_s: 10.0,
+            start_timeout_s: 6.0,
+        }
+    }
+}
+
+impl MissionConfig {
+    /// Camera height (pattern z) when the skids touch the deck.
+    pub fn landed_camera_z_m(&self) -> f64 {
+        self.camera_height_above_skids_m - self.pattern_height_above_deck_m
+    }
+
+    /// Height of the skids above the deck for a camera height in the pattern frame.
+    pub fn skid_height_m(&self, camera_z_m: f64) -> f64 {
+        camera_z_m - self.landed_camera_z_m()
+    }
+
+    pub fn landing_position(&self) -> Vector3<f64> {
+        Vector3::new(self.landing_x_m, 0.0, self.landed_camera_z_m())
+    }
+
+    pub fn tracking_position(&self) -> Vector3<f64> {
+        Vector3::new(
+            self.tracking_x_m,
+            0.0,
+            self.landed_camera_z_m() + self.takeoff_height_m,
+        )
+    }
+
+    pub fn approach_waypoint(&self) -> Vector3<f64> {
+        self.landing_position() + Vector3::new(0.0, 0.0, self.approach_height_m)
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [
+            ("landing_x_m", self.landing_x_m),
+            ("tracking_x_m", self.tracking_x_m),
+            ("takeoff_height_m", self.takeoff_height_m),
+            ("ramp_speed_mps", self.ramp_speed_mps),
+            ("landing_descent_mps", self.landing_descent_mps),
+            ("reached_tolerance_m", self.reached_tolerance_m),
+            ("lost_coast_s", self.lost_coast_s),
+        ];
+        for (k, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("mission.{k} must be positive (got {v})"));
+            }
+        }
+        if self.tracking_x_m > 2.5 {
+            return Err(format!(
+                "mission.tracking_x_m = {} is beyond the camera's 2.5 m range",
+                self.tracking_x_m
+            ));
+        }
+        if self.tracking_x_m <= self.landing_x_m {
+            return Err(
+                "mission.tracking_x_m must be farther from the pattern than mission.landing_x_m"
+                    .into(),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// How the controller flies this step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Flight {
+    /// Motors off; serial control released to the RC.
+    Off,
+    /// Run the motor start gesture.
+    StartMotors,
+    /// Run the motor stop gesture.
+    StopMotors,
+    /// Position control on the setpoint; thrust scaled by `thrust_scale` (1 = normal).
+    Position {
+        setpoint: Vector3<f64>,
+        thrust_scale: f64,
+    },
+    /// No position information: level attitude, hover thrust plus `thrust_offset`.
+    Level { thrust_offset: f64 },
+    /// Hand control back to the RC pilot and keep out of the way.
+    Release,
+}
+
+/// One step's input.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MissionInput {
+    pub now_s: f64,
+    /// Estimated camera position (filtered, at `now_s`), if the pattern is tracked.
+    pub position_m: Option<Vector3<f64>>,
+    /// Motors running (LL_STATUS.flying).
+    pub flying: bool,
+    pub serial_switch_on: bool,
+    pub command: Option<Command>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Transition {
+    pub at_s: f64,
+    pub from: State,
+    pub to: State,
+    pub reason: String,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct MissionOutput {
+    pub state: State,
+    pub flight: Flight,
+    pub transition: Option<Transition>,
+    /// A command that was refused in this state, with why.
+    pub refused: Option<(Command, &'static str)>,
+}
+
+/// The mission.
+#[derive(Debug, Clone)]
+pub struct Mission {
+    cfg: MissionConfig,
+    state: State,
+    entered_s: f64,
+    ramp: Option<crate::control::ramp::SetpointRamp>,
+    hold: Vector3<f64>,
+    reached_since: Option<f64>,
+    last_seen_s: Option<f64>,
+    lost_from: State,
+    lost_since_s: f64,
+    retries: u32,
+    landing_z: f64,
+    thrust_scale: f64,
+    auto_takeoff_pending: bool,
+    stopping: bool,
+    last_step_s: Option<f64>,
+    cut_started_s: Option<f64>,
+}
+
+impl Mission {
+    pub fn new(cfg: MissionConfig) -> Self {
+        Mission {
+            cfg,
+            state: State::Idle,
+            entered_s: 0.0,
+            ramp: None,
+            hold: cfg.landing_position(),
+            reached_since: None,
+            last_seen_s: None,
+            lost_from: State::Tracking,
+            lost_since_s: 0.0,
+            retries: 0,
+            landing_z: 0.0,
+            thrust_scale: 1.0,
+            auto_takeoff_pending: cfg.auto_takeoff,
+            stopping: false,
+            last_step_s: None,
+            cut_started_s: None,
+        }
+    }
+
+    pub fn state(&self) -> State {
+        self.state
+    }
+
+    pub fn config(&self) -> &MissionConfig {
+        &self.cfg
+    }
+
+    /// Replaces tunables (takes effect at the next step).
+    pub fn set_config(&mut self, cfg: MissionConfig) {
+        self.cfg = cfg;
+    }
+
+    fn go(&mut self, to: State, now_s: f64, reason: impl Into<String>) -> Option<Transition> {
+        let t = Transition {
+            at_s: now_s,
+            from: self.state,
+            to,
+            reason: reason.into(),
+        };
+        self.state = to;
+        self.entered_s = now_s;
+        self.reached_since = None;
+        Some(t)
+    }
+
+    fn start_ramp(&mut self, from: Vector3<f64>, to: Vector3<f64>) {
+        self.ramp = Some(crate::control::ramp::SetpointRamp::new(
+            from,
+            to,
+            self.cfg.ramp_speed_mps,
+        ));
+    }
+
+    /// True once `pos` has stayed within tolerance of `goal` for `dwell_s`.
+    fn settled(
+        &mut self,
+        pos: Option<Vector3<f64>>,
+        goal: Vector3<f64>,
+        dwell_s: f64,
+        now_s: f64,
+    ) -> bool {
+        match pos {
+            Some(p) if (p - goal).norm() <= self.cfg.reached_tolerance_m => {
+                let since = *self.reached_since.get_or_insert(now_s);
+                now_s - since >= dwell_s
+            }
+            _ => {
+                self.reached_since = None;
+                false
+            }
+        }
+    }
+
+    fn handle_command(
+        &mut self,
+        cmd: Command,
+        inp: &MissionInput,
+    ) -> (Option<Transition>, Option<(Command, &'static str)>) {
+        let now = inp.now_s;
+        match (cmd, self.state) {
+            (Command::Disarm, s) if s.airborne() || s == State::Idle || s == State::Landed => {
+                self.stopping = true;
+                (None, None)
+            }
+            (Command::Disarm, _) => (None, Some((cmd, "the RC pilot has control"))),
+            (Command::Takeoff, State::Idle | State::Landed) => {
+                if !inp.serial_switch_on {
+                    return (None, Some((cmd, "serial switch on the RC is off")));
+                }
+                if inp.position_m.is_none() {
+                    return (None, Some((cmd, "pattern not in view")));
+                }
+                self.stopping = false;
+                (self.go(State::Start, now, "take-off commanded"), None)
+            }
+            (Command::Takeoff, State::Start | State::Departure | State::Tracking) => (None, None), // idempotent
+            (Command::Takeoff, _) => (None, Some((cmd, "not on the deck"))),
+            (Command::Approach, State::Tracking) => {
+                (self.begin_approach(inp, "approach commanded"), None)
+            }
+            (Command::Approach, State::Approach | State::Landing) => (None, None),
+            (Command::Approach, _) => (None, Some((cmd, "approach starts from tracking only"))),
+            (Command::Abort, State::Departure | State::Approach) => {
+                (self.begin_tracking(inp, "abort commanded"), None)
+            }
+            (Command::Abort, State::Landing) => {
+                let high = inp
+                    .position_m
+                    .is_some_and(|p| self.cfg.skid_height_m(p.z) > self.cfg.blind_landing_below_m);
+                if high {
+                    (self.begin_tracking(inp, "abort commanded"), None)
+                } else {
+                    (
+                        None,
+                        Some((cmd, "below the landing cut-off: landing continues")),
+                    )
+                }
+            }
+            (Command::Abort, State::Tracking) => (None, None),
+            (Command::Abort, _) => (None, Some((cmd, "nothing to abort"))),
+        }
+    }
+
+    fn begin_tracking(&mut self, inp: &MissionInput, reason: &str) -> Option<Transition> {
+        let from = inp.position_m.unwrap_or(self.cfg.tracking_position());
+        self.start_ramp(from, self.cfg.tracking_position());
+        self.go(State::Tracking, inp.now_s, reason)
+    }
+
+    fn begin_approach(&mut self, inp: &MissionInput, reason: &str) -> Option<Transition> {
+        let from = inp.position_m.unwrap_or(self.cfg.tracking_position());
+        self.start_ramp(from, self.cfg.approach_waypoint());
+        self.go(State::Approach, inp.now_s, reason)
+    }
+
+    /// One step of the state machine.
+    pub fn step(&mut self, inp: &MissionInput) -> MissionOutput {
+        let now = inp.now_s;
+        let dt = self.last_step_s.map_or(0.0, |t| (now - t).clamp(0.0, 0.1));
+        self.last_step_s = Some(now);
+        if inp.position_m.is_some() {
+            self.last_seen_s = Some(now);
+        }
+        let mut transition = None;
+        let mut refused = None;
+
+        // The pilot's switch overrides everything.
+        if !inp.serial_switch_on
+            && self.state != State::Manual
+            && (self.state.airborne() || inp.flying)
+        {
+            transition = self.go(
+                State::Manual,
+                now,
+                "RC serial switch turned off: pilot has control",
+            );
+        }
+        if self.state == State::Manual && inp.serial_switch_on && !inp.flying {
+            transition = self.go(State::Idle, now, "serial switch on with motors off");
+        }
+
+        let command = inp.command.or_else(|| {
+            (self.auto_takeoff_pending
+                && self.state == State::Idle
+                && inp.position_m.is_some()
+                && inp.serial_switch_on)
+                .then(|| {
+                    self.auto_takeoff_pending = false;
+                    Command::Takeoff
+                })
+        });
+        if let Some(cmd) = command {
+            let (t, r) = self.handle_command(cmd, inp);
+            transition = t.or(transition);
+            refused = r;
+        }
+
+        if self.stopping {
+            if !inp.flying {
+                self.stopping = false;
+                if self.state != State::Idle && self.state != State::Landed {
+                    let reason = if self.state == State::Landing {
+                        "motors off on the deck"
+                    } else {
+                        "disarmed"
+                    };
+                    let to = if self.state == State::Landing {
+                        State::Landed
+                    } else {
+                        State::Idle
+                    };
+                    transition = self.go(to, now, reason);
+                }
+            } else {
+                return MissionOutput {
+                    state: self.state,
+                    flight: Flight::StopMotors,
+                    transition,
+                    refused,
+                };
+            }
+        }
+
+        let seen = inp.position_m;
+        let lost_for = self.last_seen_s.map_or(f64::INFINITY, |t| now - t);
+        let cfg = self.cfg;
+
+        // Pattern loss in flight (landing below the cut-off continues blind).
+        let blind_ok = self.state == State::Landing
+            && self.cfg.skid_height_m(self.hold.z) < cfg.blind_landing_below_m;
+        if matches!(
+            self.state,
+            State::Departure | State::Tracking | State::Approach | State::Landing
+        ) && lost_for > cfg.lost_coast_s
+            && !blind_ok
+        {
+            self.lost_from = self.state;
+            self.lost_since_s = self.last_seen_s.unwrap_or(now);
+            transition = self.go(
+                State::Lost,
+                now,
+                format!("pattern lost for {lost_for:.1} s"),
+            );
+        }
+
+        let flight = match self.state {
+            State::Idle | State::Landed => {
+                if inp.flying {
+                    // Motors running without a mission (e.g. after a restart): stop them.
+                    self.stopping = true;
+                    Flight::StopMotors
+                } else {
+                    Flight::Off
+                }
+            }
+            State::Manual => Flight::Release,
+            State::Start => {
+                if !inp.flying {
+                    if now - self.entered_s > cfg.start_timeout_s {
+                        transition = self.go(State::Idle, now, "motors did not start");
+                        Flight::Off
+                    } else {
+                        Flight::StartMotors
+                    }
+                } else {
+                    let start = seen.unwrap_or(cfg.landing_position());
+                    if self.ramp.is_none() {
+                        self.hold = Vector3::new(start.x, start.y, cfg.landed_camera_z_m());
+                    }
+                    let lift = Vector3::new(self.hold.x, self.hold.y, cfg.tracking_position().z);
+                    if self.ramp.is_none() {
+                        self.start_ramp(self.hold, lift);
+                    }
+                    let sp = self.ramp.as_mut().map(|r| r.step(now)).unwrap_or(lift);
+                    let lifted =
+                        seen.is_some_and(|p| cfg.skid_height_m(p.z) > 0.5 * cfg.takeoff_height_m);
+                    if lifted {
+                        let from = seen.unwrap_or(sp);
+                        self.start_ramp(from, cfg.tracking_position());
+                        transition = self.go(State::Departure, now, "lifted off the deck");
+                    } else if now - self.entered_s > cfg.start_timeout_s {
+                        self.stopping = true;
+                        self.ramp = None;
+                        transition = self.go(State::Idle, now, "no lift-off: stopping motors");
+                        return MissionOutput {
+                            state: self.state,
+                            flight: Flight::StopMotors,
+                            transition,
+                            refused,
+                        };
+                    }
+                    Flight::Position {
+                        setpoint: sp,
+                        thrust_scale: 1.0,
+                    }
+                }
+            }
+            State::Departure => {
+                let sp = self
+                    .ramp
+                    .as_mut()
+                    .map(|r| r.step(now))
+                    .unwrap_or(cfg.tracking_position());
+                if self.ramp.as_ref().is_some_and(|r| r.reached())
+                    && self.settled(seen, cfg.tracking_position(), 0.5, now)
+                {
+                    transition = self.go(State::Tracking, now, "tracking position reached");
+                }
+                self.hold = sp;
+                Flight::Position {
+                    setpoint: sp,
+                    thrust_scale: 1.0,
+                }
+            }
+            State::Tracking => {
+                let sp = self
+                    .ramp
+                    .as_mut()
+                    .map(|r| r.step(now))
+                    .unwrap_or(cfg.tracking_position());
+                self.hold = sp;
+                if cfg.auto_approach_s >= 0.0
+                    && now - self.entered_s >= cfg.auto_approach_s
+                    && transition.is_none()
+                {
+                    transition = self.begin_approach(inp, "automatic approach");
+                }
+                Flight::Position {
+                    setpoint: sp,
+                    thrust_scale: 1.0,
+                }
+            }
+            State::Approach => {
+                let w = cfg.approach_waypoint();
+                let sp = self.ramp.as_mut().map(|r| r.step(now)).unwrap_or(w);
+                self.hold = sp;
+                if self.ramp.as_ref().is_some_and(|r| r.reached())
+                    && self.settled(seen, w, 0.3, now)
+                {
+                    self.landing_z = w.z;
+                    self.thrust_scale = 1.0;
+                    self.cut_started_s = None;
+                    transition = self.go(State::Landing, now, "waypoint W reached");
+                }
+                Flight::Position {
+                    setpoint: sp,
+                    thrust_scale: 1.0,
+                }
+            }
+            State::Landing => {
+                let pad = cfg.landing_position();
+                self.landing_z = (self.landing_z - cfg.landing_descent_mps * dt).max(pad.z - 0.10);
+                let z_now = seen.map_or(self.hold.z, |p| p.z);
+                self.hold = Vector3::new(pad.x, pad.y, z_now);
+                if cfg.skid_height_m(z_now) < cfg.thrust_cut_below_m && self.cut_started_s.is_none()
+                {
+                    self.cut_started_s = Some(now);
+                }
+                if let Some(t0) = self.cut_started_s {
+                    // Thrust reduced in steps of 10 % every 0.1 s.
+                    self.thrust_scale = (1.0 - 0.1 * ((now - t0) / 0.1).floor()).max(0.0);
+                }
+                if self.thrust_scale <= 0.4 {
+                    self.stopping = true;
+                    return MissionOutput {
+                        state: self.state,
+                        flight: Flight::StopMotors,
+                        transition,
+                        refused,
+                    };
+                }
+                Flight::Position {
+                    setpoint: Vector3::new(pad.x, pad.y, self.landing_z),
+                    thrust_scale: self.thrust_scale,
+                }
+            }
+            State::Lost => self.lost(inp, &mut transition),
+        };
+        MissionOutput {
+            state: self.state,
+            flight,
+            transition,
+            refused,
+        }
+    }
+
+    fn lost(&mut self, inp: &MissionInput, transition: &mut Option<Transition>) -> Flight {
+        let now = inp.now_s;
+        let cfg = self.cfg;
+        if let Some(p) = inp.position_m {
+            self.retries = 0;
+            *transition = match self.lost_from {
+                State::Departure => {
+                    self.start_ramp(p, cfg.tracking_position());
+                    self.go(State::Departure, now, "pattern reacquired")
+                }
+                _ => self.begin_tracking(inp, "pattern reacquired"),
+            };
+            return Flight::Position {
+                setpoint: p,
+                thrust_scale: 1.0,
+            };
+        }
+        let lost_for = now - self.lost_since_s;
+        if lost_for > cfg.lost_motors_off_s {
+            self.stopping = true;
+            return Flight::StopMotors;
+        }
+        let in_state = now - self.entered_s;
+        match cfg.lost_strictness {
+            LostStrictness::HoldAndReacquire => Flight::Level { thrust_offset: 0.0 },
+            LostStrictness::Sink => Flight::Level {
+                thrust_offset: -150.0,
+            },
+            LostStrictness::ClimbAndRetry => {
+                // Climb for 1.5 s per retry, then hold; out of retries: sink.
+                if self.retries < cfg.max_retries {
+                    if in_state > 1.5 * (self.retries + 1) as f64 {
+                        self.retries += 1;
+                    }
+                    Flight::Level {
+                        thrust_offset: 120.0,
+                    }
+                } else {
+                    Flight::Level {
+                        thrust_offset: -150.0,
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn input(now: f64, pos: Option<Vector3<f64>>, flying: bool) -> MissionInput {
+        MissionInput {
+            now_s: now,
+            position_m: pos,
+            flying,
+            serial_switch_on: true,
+            command: None,
+        }
+    }
+
+    fn cfg() -> MissionConfig {
+        MissionConfig {
+            auto_takeoff: true,
+            ..MissionConfig::default()
+        }
+    }
+
+    #[test]
+    fn takes_off_when_commanded_and_the_pattern_is_seen() {
+        let mut m = Mission::new(MissionConfig::default());
+        let pad = Some(m.config().landing_position());
+        let mut i = input(0.0, None, false);
+        i.command = Some(Command::Takeoff);
+        assert_eq!(m.step(&i).refused.map(|r| r.1), Some("pattern not in view"));
+        let mut i = input(0.1, pad, false);
+        i.command = Some(Command::Takeoff);
+        let out = m.step(&i);
+        assert_eq!(out.state, State::Start);
+        assert_eq!(out.transition.unwrap().reason, "take-off commanded");
+        assert_eq!(m.step(&input(0.2, pad, false)).flight, Flight::StartMotors);
+        let out = m.step(&input(0.3, pad, true));
+        assert!(matches!(out.flight, Flight::Position { .. }));
+    }
+
+    #[test]
+    fn refuses_takeoff_with_the_serial_switch_off() {
+        let mut m = Mission::new(MissionConfig::default());
+        let mut i = input(0.0, Some(Vector3::new(0.6, 0.0, -0.02)), false);
+        i.serial_switch_on = false;
+        i.command = Some(Command::Takeoff);
+        assert_eq!(
+            m.step(&i).refused.map(|r| r.1),
+            Some("serial switch on the RC is off")
+        );
+    }
+
+    fn fly_to_tracking(m: &mut Mission) -> f64 {
+        let c = *m.config();
+        let mut t = 0.0;
+        m.step(&input(t, Some(c.landing_position()), false));
+        t += 0.004;
+        m.step(&input(t, Some(c.landing_position()), true));
+        let mut pos = c.landing_position() + Vector3::new(0.0, 0.0, 0.2);
+        while m.state() != State::Tracking {
+            t += 0.004;
+            let out = m.step(&input(t, Some(pos), true));
+            if let Flight::Position { setpoint, .. } = out.flight {
+                pos = setpoint; // a perfect follower
+            }
+            assert!(t < 20.0, "stuck in {}", m.state());
+        }
+        t
+    }
+
+    #[test]
+    fn flies_the_whole_mission_with_a_perfect_follower() {
+        let mut m = Mission::new(cfg());
+        let mut t = fly_to_tracking(&mut m);
+        let mut states = vec![m.state()];
+        let mut pos = m.config().tracking_position();
+        let mut flying = true;
+        while m.state() != State::Landed {
+            t += 0.004;
+            let out = m.step(&input(t, Some(pos), flying));
+            match out.flight {
+                Flight::Position { setpoint, .. } => pos = setpoint,
+                Flight::StopMotors => flying = false,
+                _ => {}
+            }
+            if states.last() != Some(&m.state()) {
+                states.push(m.state());
+            }
+            assert!(t < 60.0, "stuck in {}", m.state());
+        }
+        assert_eq!(
+            states,
+            vec![
+                State::Tracking,
+                State::Approach,
+                State::Landing,
+                State::Landed
+            ]
+        );
+    }
+
+    #[test]
+    fn lost_pattern_coasts_then_holds_and_reacquires() {
+        let mut m = Mission::new(cfg());
+        let t0 = fly_to_tracking(&mut m);
+        let out = m.step(&input(t0 + 0.2, None, true));
+        assert_eq!(out.state, State::Tracking, "coasting");
+        let out = m.step(&input(t0 + 1.0, None, true));
+        assert_eq!(out.state, State::Lost);
+        assert_eq!(out.flight, Flight::Level { thrust_offset: 0.0 });
+        let out = m.step(&input(t0 + 1.5, Some(m.config().tracking_position()), true));
+        assert_eq!(out.state, State::Tracking);
+        assert_eq!(out.transition.unwrap().reason, "pattern reacquired");
+    }
+
+    #[test]
+    fn lost_for_long_stops_the_motors() {
+        let mut m = Mission::new(MissionConfig {
+            lost_strictness: LostStrictness::Sink,
+            ..cfg()
+        });
+        let t0 = fly_to_tracking(&mut m);
+        m.step(&input(t0 + 1.0, None, true));
+        assert_eq!(
+            m.step(&input(t0 + 2.0, None, true)).flight,
+            Flight::Level {
+                thrust_offset: -150.0
+            }
+        );
+        assert_eq!(
+            m.step(&input(t0 + 20.0, None, true)).flight,
+            Flight::StopMotors
+        );
+        let out = m.step(&input(t0 + 20.5, None, false));
+        assert_eq!(out.state, State::Idle);
+    }
+
+    #[test]
+    fn climb_and_retry_is_bounded() {
+        let mut m = Mission::new(MissionConfig {
+            lost_strictness: LostStrictness::ClimbAndRetry,
+            max_retries: 2,
+            ..cfg()
+        });
+        let t0 = fly_to_tracking(&mut m);
+        m.step(&input(t0 + 1.0, None, true));
+        assert_eq!(
+            m.step(&input(t0 + 1.1, None, true)).flight,
+            Flight::Level {
+                thrust_offset: 120.0
+            }
+        );
+        let mut last = None;
+        for i in 0..50 {
+            last = Some(m.step(&input(t0 + 1.2 + i as f64 * 0.1, None, true)).flight);
+        }
+        assert_eq!(
+            last,
+            Some(Flight::Level {
+                thrust_offset: -150.0
+            })
+        );
+    }
+
+    #[test]
+    fn abort_returns_to_tracking_and_disarm_stops_motors() {
+        let mut m = Mission::new(MissionConfig {
+            auto_approach_s: -1.0,
+            ..cfg()
+        });
+        let t0 = fly_to_tracking(&mut m);
+        let p = Some(m.config().tracking_position());
+        let mut i = input(t0 + 1.0, p, true);
+        i.command = Some(Command::Approach);
+        assert_eq!(m.step(&i).state, State::Approach);
+        i.now_s += 0.1;
+        i.command = Some(Command::Abort);
+        assert_eq!(m.step(&i).state, State::Tracking);
+        i.now_s += 0.1;
+        i.command = Some(Command::Disarm);
+        assert_eq!(m.step(&i).flight, Flight::StopMotors);
+        i.command = None;
+        i.flying = false;
+        i.now_s += 0.1;
+        assert_eq!(m.step(&i).state, State::Idle);
+    }
+
+    #[test]
+    fn serial_switch_off_hands_over_to_the_pilot() {
+        let mut m = Mission::new(cfg());
+        let t0 = fly_to_tracking(&mut m);
+        let mut i = input(t0 + 0.1, Some(m.config().tracking_position()), true);
+        i.serial_switch_on = false;
+        let out = m.step(&i);
+        assert_eq!(out.state, State::Manual);
+        assert_eq!(out.flight, Flight::Release);
+    }
+
+    #[test]
+    fn validates_geometry() {
+        assert!(MissionConfig {
+            tracking_x_m: 3.0,
+            ..MissionConfig::default()
+        }
+        .validate()
+        .is_err());
+        assert!(MissionConfig {
+            ramp_speed_mps: 0.0,
+            ..MissionConfig::default()
+        }
+        .validate()
+        .is_err());
+        assert!(MissionConfig::default().validate().is_ok());
+    }
+}
