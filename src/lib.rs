@@ -9,3 +9,5 @@
 pub mod control;
 pub mod estimate;
 pub mod mission;
+pub mod sim;
+pub mod stack;

@@ -1,0 +1,355 @@
+//! One simulated flight in simulated time: the world, the HAL's emulated devices with
+//! their real drivers and codecs, and the flight stack, stepped deterministically.
+
+use bytes::BytesMut;
+use irland_hal::asctec::codec::{encode_ctrl_input, encode_poll, poll, VehicleDecoder};
+use irland_hal::asctec::link::{apply, CommandScheduler, LinkConfig};
+use irland_hal::asctec::{AutopilotRequest, AutopilotTelemetry};
+use irland_hal::camera::pixart::{PixArt, Sensitivity};
+use irland_hal::camera::{AxisFlips, IrCamera};
+use irland_hal::servo::{PanTilt, ServoCalibration, ServoPanTilt};
+use serde::Serialize;
+
+use super::metrics::PhaseAccs;
+use super::scenario::Scenario;
+use super::world::{Contact, World, WorldParams, PHYSICS_DT_S};
+use crate::estimate::geometry::wrap_angle;
+use crate::mission::State;
+use crate::stack::{FlightStack, FrameInput, StackConfig, VehicleInput};
+
+/// Camera poll period (250 Hz).
+pub const CAMERA_POLL_S: f64 = 0.004;
+/// The IMU_CALCDATA frame needs ~18 ms on the wire at 57600 baud.
+const TELEMETRY_DELAY_S: f64 = 0.02;
+/// Telemetry attitude older than this is not used as the estimator's prior.
+const ATTITUDE_FRESH_S: f64 = 0.08;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FlightOptions {
+    pub max_time_s: f64,
+    /// Keep a log row per control step.
+    pub record: bool,
+}
+
+impl Default for FlightOptions {
+    fn default() -> Self {
+        FlightOptions {
+            max_time_s: 120.0,
+            record: false,
+        }
+    }
+}
+
+/// One control step as logged.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LogRow {
+    pub t_s: f64,
+    pub state: &'static str,
+    pub true_x_m: f64,
+    pub true_y_m: f64,
+    pub true_z_m: f64,
+    pub true_yaw_rad: f64,
+    pub est_x_m: f64,
+    pub est_y_m: f64,
+    pub est_z_m: f64,
+    pub set_x_m: f64,
+    pub set_y_m: f64,
+    pub set_z_m: f64,
+    pub thrust: i16,
+    pub pan_rad: f64,
+    pub tilt_rad: f64,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct FlightResult {
+    pub seed: u64,
+    pub success: bool,
+    /// Phase and reason of a failure.
+    pub failure: Option<(String, String)>,
+    pub control: PhaseAccs,
+    pub estimation: PhaseAccs,
+    pub touchdown: Option<Contact>,
+    pub sim_time_s: f64,
+    pub transitions: Vec<(f64, State, State, String)>,
+    pub log: Vec<LogRow>,
+}
+
+fn phase_index(s: State) -> Option<usize> {
+    match s {
+        State::Departure => Some(0),
+        State::Tracking => Some(1),
+        State::Approach => Some(2),
+        State::Landing => Some(3),
+        _ => None,
+    }
+}
+
+/// Flies one mission and judges it.
+pub fn run_flight(
+    scenario: &Scenario,
+    stack_cfg: &StackConfig,
+    seed: u64,
+    opts: FlightOptions,
+) -> FlightResult {
+    let mut mission_cfg = stack_cfg.mission;
+    mission_cfg.auto_takeoff = true;
+    let cfg = StackConfig {
+        mission: mission_cfg,
+        ..*stack_cfg
+    };
+    let (mut world, devices) = World::new(
+        scenario,
+        WorldParams::default(),
+        cfg.estimator.camera,
+        cfg.mission,
+        seed,
+    );
+    let mut camera = PixArt::new(
+        devices.pixart.clone(),
+        NoDelay,
+        Sensitivity::WiiLevel(3),
+        AxisFlips::default(),
+    )
+    .with_write_delay_ms(0);
+    let cal = ServoCalibration::default();
+    let safe = (
+        cfg.pan_tilt.safe_pan_deg.to_radians(),
+        cfg.pan_tilt.safe_tilt_deg.to_radians(),
+    );
+    let mut servos = ServoPanTilt::new(
+        (devices.servos.output(0), cal),
+        (devices.servos.output(1), cal),
+        devices.servos.clone(),
+        safe,
+    );
+    let _ = servos.safe_pose(0.0);
+    let mut stack = FlightStack::new(cfg);
+    let link = LinkConfig::default();
+    let mut scheduler = CommandScheduler::default();
+    let mut decoder = VehicleDecoder::default();
+    let mut rx_queue: std::collections::VecDeque<(f64, BytesMut)> = Default::default();
+    let mut rx = BytesMut::new();
+    let mut telemetry = AutopilotTelemetry::default();
+    let mut request = (AutopilotRequest::Release, 0.0);
+
+    let mut result = FlightResult {
+        seed,
+        success: false,
+        failure: None,
+        control: PhaseAccs::default(),
+        estimation: PhaseAccs::default(),
+        touchdown: None,
+        sim_time_s: 0.0,
+        transitions: Vec::new(),
+        log: Vec::new(),
+    };
+    let poll_every = (CAMERA_POLL_S / PHYSICS_DT_S).round() as u64;
+    let cmd_every = (1.0 / link.command_rate_hz / PHYSICS_DT_S).round() as u64;
+    let mut tick: u64 = 0;
+    let mut cmd_tick: u32 = 0;
+    let mut contacts_seen = 0;
+    let mut was_airborne = false;
+    let fail = |r: &mut FlightResult, state: State, why: String| {
+        if r.failure.is_none() {
+            r.failure = Some((state.name().to_string(), why));
+        }
+    };
+
+    loop {
+        world.step(&devices);
+        tick += 1;
+        let now = world.now_s;
+
+        if tick % cmd_every == 0 {
+            let flying = telemetry.ll_status.map(|s| s.flying != 0);
+            let cmd = scheduler.next(request.0, now - request.1, flying, &link, now);
+            let mut core = devices.autopilot.lock().unwrap_or_else(|e| e.into_inner());
+            let mut out = core.receive(&encode_ctrl_input(&cmd), now);
+            let mut mask = 0;
+            if cmd_tick % link.status_poll_every == 0 {
+                mask |= poll::LL_STATUS | poll::IMU_CALCDATA;
+            }
+            if cmd_tick % link.rc_poll_every == 0 {
+                mask |= poll::RC_DATA;
+            }
+            if mask != 0 {
+                out.extend_from_slice(&core.receive(&encode_poll(mask), now));
+            }
+            cmd_tick += 1;
+            if !out.is_empty() {
+                rx_queue.push_back((now + TELEMETRY_DELAY_S, out));
+            }
+        }
+        while rx_queue.front().is_some_and(|(t, _)| *t <= now) {
+            let (_, bytes) = rx_queue.pop_front().expect("checked");
+            rx.extend_from_slice(&bytes);
+            while let Some(m) = decoder.decode(&mut rx) {
+                apply(&mut telemetry, m, now);
+            }
+        }
+
+        if tick % poll_every == 0 {
+            let measured = servos.measured(now).unwrap_or_default();
+            let attitude = telemetry
+                .attitude_rad()
+                .filter(|_| now - telemetry.imu_t_s <= ATTITUDE_FRESH_S);
+            let frame = match camera.read_frame(now) {
+                Ok(f) => FrameInput {
+                    t_sample_s: f.t_sample_s,
+                    slots: f.slots,
+                    repeated: f.repeated,
+                    pan_rad: measured.pan_rad,
+                    tilt_rad: measured.tilt_rad,
+                    attitude_rad: attitude,
+                },
+                Err(_) => FrameInput {
+                    t_sample_s: now,
+                    slots: [None; 4],
+                    repeated: false,
+                    pan_rad: measured.pan_rad,
+                    tilt_rad: measured.tilt_rad,
+                    attitude_rad: attitude,
+                },
+            };
+            let vehicle = VehicleInput {
+                flying: telemetry.flying(),
+                serial_switch_on: telemetry.serial_switch_on().unwrap_or(false),
+            };
+            let out = stack.step(&frame, &vehicle, None, now);
+            request = (out.request, now);
+            let _ = servos.command(out.pan_tilt_rad.0, out.pan_tilt_rad.1, now);
+            world.carrier_fast = out.state == State::Tracking;
+            if let Some(t) = &out.transition {
+                result
+                    .transitions
+                    .push((t.at_s, t.from, t.to, t.reason.clone()));
+            }
+            let truth = world.truth();
+            was_airborne |= out.state.airborne() && !world.on_deck();
+            if let Some(i) = phase_index(out.state) {
+                if let Some(sp) = out.setpoint {
+                    let want_yaw = truth.position_m.y.atan2(truth.position_m.x);
+                    let e = truth.position_m - sp;
+                    result.control.0[i].add(e.x, e.y, e.z, wrap_angle(truth.yaw_rad - want_yaw));
+                }
+                if let Ok(est) = &out.estimate {
+                    let shown = world.shown_truth;
+                    let e = est.position_m - shown.position_m;
+                    result.estimation.0[i].add(
+                        e.x,
+                        e.y,
+                        e.z,
+                        wrap_angle(est.yaw_rad - shown.yaw_rad),
+                    );
+                }
+            }
+            if opts.record {
+                let est = out.estimate.as_ref().ok().map(|e| e.position_m);
+                let sp = out.setpoint;
+                let thrust = match out.request {
+                    AutopilotRequest::Sticks(c) => c.thrust,
+                    _ => 0,
+                };
+                result.log.push(LogRow {
+                    t_s: now,
+                    state: out.state.name(),
+                    true_x_m: truth.position_m.x,
+                    true_y_m: truth.position_m.y,
+                    true_z_m: truth.position_m.z,
+                    true_yaw_rad: truth.yaw_rad,
+                    est_x_m: est.map_or(f64::NAN, |p| p.x),
+                    est_y_m: est.map_or(f64::NAN, |p| p.y),
+                    est_z_m: est.map_or(f64::NAN, |p| p.z),
+                    set_x_m: sp.map_or(f64::NAN, |p| p.x),
+                    set_y_m: sp.map_or(f64::NAN, |p| p.y),
+                    set_z_m: sp.map_or(f64::NAN, |p| p.z),
+                    thrust,
+                    pan_rad: measured.pan_rad,
+                    tilt_rad: measured.tilt_rad,
+                });
+            }
+            // Judge contacts as they happen.
+            while contacts_seen < world.contacts.len() {
+                let c = world.contacts[contacts_seen];
+                contacts_seen += 1;
+                if !c.on_deck {
+                    fail(
+                        &mut result,
+                        out.state,
+                        "touched the ground beside the carrier".into(),
+                    );
+                } else if out.state != State::Landing && out.state != State::Landed {
+                    fail(
+                        &mut result,
+                        out.state,
+                        format!("deck contact during {}", out.state),
+                    );
+                } else if result.touchdown.is_none() {
+                    result.touchdown = Some(c);
+                    if c.vertical_speed_mps >= 0.5 {
+                        fail(
+                            &mut result,
+                            out.state,
+                            format!("hard touchdown at {:.2} m/s", c.vertical_speed_mps),
+                        );
+                    }
+                    if c.tilt_rad > 25f64.to_radians() || c.horizontal_speed_mps > 0.6 {
+                        fail(&mut result, out.state, "tipped over at touchdown".into());
+                    }
+                    if c.offset_m.x.abs() > 0.10 || c.offset_m.y.abs() > 0.10 {
+                        fail(
+                            &mut result,
+                            out.state,
+                            format!(
+                                "touched down outside the landing area ({:+.1}, {:+.1}) cm",
+                                c.offset_m.x * 100.0,
+                                c.offset_m.y * 100.0
+                            ),
+                        );
+                    }
+                }
+            }
+            let motors_on = devices
+                .autopilot
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .motors_on();
+            if out.state == State::Landed && !motors_on {
+                if !world.on_deck() {
+                    fail(
+                        &mut result,
+                        out.state,
+                        "motors off away from the deck".into(),
+                    );
+                }
+                result.success = result.failure.is_none() && result.touchdown.is_some();
+                break;
+            }
+            if was_airborne && out.state == State::Idle && !motors_on {
+                fail(
+                    &mut result,
+                    out.state,
+                    "mission ended without landing".into(),
+                );
+                break;
+            }
+            if result.failure.is_some() && !motors_on {
+                break;
+            }
+            if now >= opts.max_time_s {
+                fail(&mut result, out.state, format!("timeout in {}", out.state));
+                break;
+            }
+        }
+    }
+    result.sim_time_s = world.now_s;
+    result
+}
+
+/// The emulated chip needs no pauses between writes.
+#[derive(Debug, Clone, Copy)]
+struct NoDelay;
+
+impl embedded_hal::delay::DelayNs for NoDelay {
+    fn delay_ns(&mut self, _ns: u32) {}
+}

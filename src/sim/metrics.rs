@@ -1,0 +1,118 @@
+//! Error statistics in the layout of the paper's tables: mean, standard deviation and
+//! largest absolute value of x, y, z (cm) and ψ (degrees).
+
+use serde::{Deserialize, Serialize};
+
+/// Running sums of one four-channel error signal (x, y, z, yaw).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ErrorAcc {
+    pub n: u64,
+    sum: [f64; 4],
+    sum_sq: [f64; 4],
+    max_abs: [f64; 4],
+}
+
+impl ErrorAcc {
+    /// Adds one sample: metres for x, y, z and radians for yaw (stored as cm and degrees).
+    pub fn add(&mut self, dx_m: f64, dy_m: f64, dz_m: f64, dyaw_rad: f64) {
+        let v = [
+            dx_m * 100.0,
+            dy_m * 100.0,
+            dz_m * 100.0,
+            dyaw_rad.to_degrees(),
+        ];
+        if v.iter().any(|x| !x.is_finite()) {
+            return;
+        }
+        self.n += 1;
+        for i in 0..4 {
+            self.sum[i] += v[i];
+            self.sum_sq[i] += v[i] * v[i];
+            self.max_abs[i] = self.max_abs[i].max(v[i].abs());
+        }
+    }
+
+    pub fn merge(&mut self, o: &ErrorAcc) {
+        self.n += o.n;
+        for i in 0..4 {
+            self.sum[i] += o.sum[i];
+            self.sum_sq[i] += o.sum_sq[i];
+            self.max_abs[i] = self.max_abs[i].max(o.max_abs[i]);
+        }
+    }
+
+    pub fn stats(&self) -> PhaseStats {
+        let n = self.n.max(1) as f64;
+        let mean: [f64; 4] = std::array::from_fn(|i| self.sum[i] / n);
+        let std: [f64; 4] =
+            std::array::from_fn(|i| (self.sum_sq[i] / n - mean[i] * mean[i]).max(0.0).sqrt());
+        let c = |a: [f64; 4]| Channels {
+            x_cm: round2(a[0]),
+            y_cm: round2(a[1]),
+            z_cm: round2(a[2]),
+            yaw_deg: round2(a[3]),
+        };
+        PhaseStats {
+            samples: self.n,
+            mean: c(mean),
+            std: c(std),
+            max_abs: c(self.max_abs),
+        }
+    }
+}
+
+fn round2(v: f64) -> f64 {
+    (v * 100.0).round() / 100.0
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Channels {
+    pub x_cm: f64,
+    pub y_cm: f64,
+    pub z_cm: f64,
+    pub yaw_deg: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PhaseStats {
+    pub samples: u64,
+    pub mean: Channels,
+    pub std: Channels,
+    pub max_abs: Channels,
+}
+
+/// The phases reported, in the paper's order.
+pub const PHASES: [&str; 4] = ["departure", "tracking", "approach", "landing"];
+
+/// One accumulator per phase.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PhaseAccs(pub [ErrorAcc; 4]);
+
+impl PhaseAccs {
+    pub fn merge(&mut self, o: &PhaseAccs) {
+        for i in 0..4 {
+            self.0[i].merge(&o.0[i]);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mean_std_and_max() {
+        let mut a = ErrorAcc::default();
+        a.add(0.01, 0.0, 0.0, 0.0);
+        a.add(0.03, 0.0, 0.0, 0.0);
+        let mut b = ErrorAcc::default();
+        b.add(-0.02, 0.0, 0.0, f64::NAN);
+        b.add(-0.02, 0.0, 0.0, 0.0);
+        a.merge(&b);
+        let s = a.stats();
+        assert_eq!(s.samples, 3);
+        assert!((s.mean.x_cm - 0.67).abs() < 0.01);
+        assert_eq!(s.max_abs.x_cm, 3.0);
+        assert!(s.std.x_cm > 2.0);
+    }
+}

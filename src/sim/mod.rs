@@ -1,0 +1,9 @@
+//! The simulated world and Monte-Carlo flights (`irland sim`).
+
+pub mod camera;
+pub mod carrier;
+pub mod flight;
+pub mod metrics;
+pub mod quad;
+pub mod scenario;
+pub mod world;

@@ -1,0 +1,277 @@
+//! The flight stack, run once per camera frame: estimator → motion filter → mission →
+//! controllers → safety clamp, plus the pan/tilt loop. Pure: the daemon, the simulator
+//! and the tests feed it the same inputs.
+
+use irland_hal::asctec::codec::CtrlInput;
+use irland_hal::asctec::AutopilotRequest;
+use irland_hal::camera::Blob;
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use crate::control::pan_tilt::{PanTiltConfig, PanTiltController};
+use crate::control::safety::{CommandClamp, SafetyConfig};
+use crate::control::{ControlConfig, ControlInput, FlightController};
+use crate::estimate::identify::Spot;
+use crate::estimate::motion::{MotionFilter, MotionFilterConfig, MotionState};
+use crate::estimate::{Estimate, EstimateError, Estimator, EstimatorConfig, Observation};
+use crate::mission::{Command, Flight, Mission, MissionConfig, MissionInput, State, Transition};
+
+/// Everything the stack is tuned by.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StackConfig {
+    pub estimator: EstimatorConfig,
+    pub motion: MotionFilterConfig,
+    pub mission: MissionConfig,
+    pub control: ControlConfig,
+    pub pan_tilt: PanTiltConfig,
+    pub safety: SafetyConfig,
+}
+
+impl StackConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        self.mission.validate()?;
+        self.control.validate()?;
+        self.safety.validate()?;
+        let e = &self.estimator;
+        if !(e.camera.focal_px > 100.0 && e.camera.focal_px.is_finite()) {
+            return Err(format!(
+                "estimator.camera.focal_px = {} is not a plausible focal length",
+                e.camera.focal_px
+            ));
+        }
+        if !(e.pixel_sigma_px > 0.0 && e.max_chi2 > 0.0) {
+            return Err("estimator.pixel_sigma_px and estimator.max_chi2 must be positive".into());
+        }
+        Ok(())
+    }
+}
+
+/// One camera frame with what was known when it was taken.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameInput {
+    pub t_sample_s: f64,
+    pub slots: [Option<Blob>; 4],
+    /// Same data as the previous frame (the sensor had not updated).
+    pub repeated: bool,
+    /// Measured servo angles at the sample time.
+    pub pan_rad: f64,
+    pub tilt_rad: f64,
+    /// IMU roll and pitch, if fresh.
+    pub attitude_rad: Option<(f64, f64)>,
+}
+
+/// The autopilot's state as telemetry reports it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VehicleInput {
+    pub flying: bool,
+    pub serial_switch_on: bool,
+}
+
+/// What one step produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StackOutput {
+    pub request: AutopilotRequest,
+    /// Commanded servo angles (pan, tilt).
+    pub pan_tilt_rad: (f64, f64),
+    pub state: State,
+    pub transition: Option<Transition>,
+    pub refused: Option<(Command, &'static str)>,
+    pub estimate: Result<Estimate, EstimateError>,
+    pub motion: Option<MotionState>,
+    pub setpoint: Option<Vector3<f64>>,
+    pub yaw_rad: Option<f64>,
+}
+
+/// Frames older than this leave the mission without a position.
+const STALE_ESTIMATE_S: f64 = 0.08;
+
+#[derive(Debug, Clone)]
+pub struct FlightStack {
+    cfg: StackConfig,
+    estimator: Estimator,
+    motion: MotionFilter,
+    mission: Mission,
+    controller: FlightController,
+    pan_tilt: PanTiltController,
+    clamp: CommandClamp,
+    last_valid: Option<(f64, Estimate)>,
+    last_command: CtrlInput,
+}
+
+impl FlightStack {
+    pub fn new(cfg: StackConfig) -> Self {
+        FlightStack {
+            estimator: Estimator::new(cfg.estimator),
+            motion: MotionFilter::new(cfg.motion),
+            mission: Mission::new(cfg.mission),
+            controller: FlightController::new(cfg.control),
+            pan_tilt: PanTiltController::new(cfg.pan_tilt),
+            clamp: CommandClamp::new(cfg.safety),
+            last_valid: None,
+            last_command: CtrlInput::default(),
+            cfg,
+        }
+    }
+
+    pub fn config(&self) -> &StackConfig {
+        &self.cfg
+    }
+
+    pub fn state(&self) -> State {
+        self.mission.state()
+    }
+
+    pub fn hover_thrust(&self) -> f64 {
+        self.controller.hover_thrust()
+    }
+
+    /// Applies new tunables at this safe point (between two steps).
+    pub fn set_config(&mut self, cfg: StackConfig) {
+        self.estimator = Estimator::new(cfg.estimator);
+        self.mission.set_config(cfg.mission);
+        self.controller.cfg = cfg.control;
+        self.cfg = cfg;
+    }
+
+    fn own_accel(&self, attitude: Option<(f64, f64)>) -> Vector3<f64> {
+        match (attitude, self.last_valid) {
+            (Some((roll, pitch)), Some((_, e))) => {
+                FlightController::own_acceleration(roll, pitch, e.yaw_rad)
+            }
+            _ => Vector3::zeros(),
+        }
+    }
+
+    /// One step at `now_s` for a new camera frame.
+    pub fn step(
+        &mut self,
+        frame: &FrameInput,
+        vehicle: &VehicleInput,
+        command: Option<Command>,
+        now_s: f64,
+    ) -> StackOutput {
+        let obs = Observation {
+            spots: frame.slots.map(|s| {
+                s.map(|b| Spot {
+                    u_px: b.u_px as f64,
+                    v_px: b.v_px as f64,
+                })
+            }),
+            pan_rad: frame.pan_rad,
+            tilt_rad: frame.tilt_rad,
+            attitude_rad: frame.attitude_rad,
+        };
+        let estimate = self.estimator.estimate(&obs);
+        let accel = self.own_accel(frame.attitude_rad);
+        if let Ok(e) = &estimate {
+            if !frame.repeated {
+                if self
+                    .motion
+                    .update(frame.t_sample_s, e.position_m, e.position_std_m, accel)
+                {
+                    self.last_valid = Some((frame.t_sample_s, *e));
+                }
+            } else if self.last_valid.is_none() {
+                self.last_valid = Some((frame.t_sample_s, *e));
+            }
+        }
+        let fresh = self
+            .last_valid
+            .filter(|(t, _)| now_s - t <= STALE_ESTIMATE_S);
+        let t_cmd = now_s + self.cfg.control.latency_s;
+        let motion = if self.cfg.control.feed_forward {
+            self.motion.predict_to(t_cmd, accel)
+        } else {
+            // Paper mode: the raw estimate, differentiated by the PIDs themselves.
+            fresh.map(|(_, e)| MotionState {
+                position_m: e.position_m,
+                velocity_mps: Vector3::zeros(),
+                carrier_accel_mps2: Vector3::zeros(),
+                position_std_m: e.position_std_m,
+            })
+        };
+        if fresh.is_none() && !self.motion.initialised() {
+            self.motion.reset();
+        }
+        let position = fresh.and(motion.map(|m| m.position_m));
+        let out = self.mission.step(&MissionInput {
+            now_s,
+            position_m: position,
+            flying: vehicle.flying,
+            serial_switch_on: vehicle.serial_switch_on,
+            command,
+        });
+        if matches!(out.flight, Flight::Off) {
+            self.motion.reset();
+            self.last_valid = fresh;
+        }
+        let yaw = self.last_valid.map(|(_, e)| e.yaw_rad);
+        let skid = position.map(|p| self.cfg.mission.skid_height_m(p.z));
+        let adapt = matches!(
+            out.state,
+            State::Departure | State::Tracking | State::Approach
+        ) || (out.state == State::Start && skid.is_some_and(|h| h > 0.05));
+        let raw = self.controller.step(&ControlInput {
+            now_s,
+            motion,
+            yaw_rad: yaw,
+            adapt_hover: adapt,
+            flight: out.flight,
+        });
+        let request = match out.flight {
+            Flight::Off | Flight::Release => {
+                self.clamp.reset();
+                AutopilotRequest::Release
+            }
+            Flight::StartMotors => AutopilotRequest::StartMotors,
+            Flight::StopMotors => {
+                self.clamp.reset();
+                AutopilotRequest::StopMotors
+            }
+            Flight::Position { .. } | Flight::Level { .. } => {
+                AutopilotRequest::Sticks(self.clamp.apply(raw, now_s))
+            }
+        };
+        if let AutopilotRequest::Sticks(c) = request {
+            self.last_command = c;
+        }
+        // Pan/tilt: centre the spots' centroid.
+        let offset = centroid_offset(&frame.slots, &self.cfg.estimator.camera);
+        let pan_tilt_rad = self
+            .pan_tilt
+            .step(offset, (frame.pan_rad, frame.tilt_rad), now_s);
+        let setpoint = match out.flight {
+            Flight::Position { setpoint, .. } => Some(setpoint),
+            _ => None,
+        };
+        StackOutput {
+            request,
+            pan_tilt_rad,
+            state: out.state,
+            transition: out.transition,
+            refused: out.refused,
+            estimate,
+            motion,
+            setpoint,
+            yaw_rad: yaw,
+        }
+    }
+}
+
+/// Angular offset (right, down) of the visible spots' centroid from the principal point.
+fn centroid_offset(
+    slots: &[Option<Blob>; 4],
+    cam: &crate::estimate::geometry::CameraModel,
+) -> Option<(f64, f64)> {
+    let (mut su, mut sv, mut n) = (0.0, 0.0, 0.0);
+    for b in slots.iter().flatten() {
+        su += b.u_px as f64;
+        sv += b.v_px as f64;
+        n += 1.0;
+    }
+    (n >= 3.0).then(|| {
+        let m = cam.normalize(su / n, sv / n);
+        (m.x.atan(), m.y.atan())
+    })
+}
