@@ -6,6 +6,7 @@
 //! pan/tilt, safety clamp), [`stack`] (the per-frame flight stack shared by the daemon and
 //! the simulator), [`sim`] (the simulated world).
 
+pub mod cli;
 pub mod control;
 pub mod estimate;
 pub mod mission;

@@ -35,10 +35,7 @@ impl StackConfig {
         self.safety.validate()?;
         let e = &self.estimator;
         if !(e.camera.focal_px > 100.0 && e.camera.focal_px.is_finite()) {
-            return Err(format!(
-                "estimator.camera.focal_px = {} is not a plausible focal length",
-                e.camera.focal_px
-            ));
+            return Err(format!("estimator.camera.focal_px = {} is not a plausible focal length", e.camera.focal_px));
         }
         if !(e.pixel_sigma_px > 0.0 && e.max_chi2 > 0.0) {
             return Err("estimator.pixel_sigma_px and estimator.max_chi2 must be positive".into());
@@ -134,13 +131,17 @@ impl FlightStack {
         self.cfg = cfg;
     }
 
+    /// The UAV's own acceleration in the pattern frame: horizontal from the IMU attitude,
+    /// vertical from the last thrust command against the hover-thrust estimate (thrust
+    /// grows with the square of the command).
     fn own_accel(&self, attitude: Option<(f64, f64)>) -> Vector3<f64> {
-        match (attitude, self.last_valid) {
-            (Some((roll, pitch)), Some((_, e))) => {
-                FlightController::own_acceleration(roll, pitch, e.yaw_rad)
-            }
-            _ => Vector3::zeros(),
+        let (Some((roll, pitch)), Some((_, e))) = (attitude, self.last_valid) else { return Vector3::zeros() };
+        let mut a = FlightController::own_acceleration(roll, pitch, e.yaw_rad);
+        if self.mission.state().airborne() && self.last_command.thrust > 0 {
+            let ratio = self.last_command.thrust as f64 / self.controller.hover_thrust();
+            a.z = crate::control::GRAVITY_MPS2 * ((ratio * ratio) * roll.cos() * pitch.cos() - 1.0);
         }
+        a
     }
 
     /// One step at `now_s` for a new camera frame.
@@ -152,12 +153,7 @@ impl FlightStack {
         now_s: f64,
     ) -> StackOutput {
         let obs = Observation {
-            spots: frame.slots.map(|s| {
-                s.map(|b| Spot {
-                    u_px: b.u_px as f64,
-                    v_px: b.v_px as f64,
-                })
-            }),
+            spots: frame.slots.map(|s| s.map(|b| Spot { u_px: b.u_px as f64, v_px: b.v_px as f64 })),
             pan_rad: frame.pan_rad,
             tilt_rad: frame.tilt_rad,
             attitude_rad: frame.attitude_rad,
@@ -166,19 +162,14 @@ impl FlightStack {
         let accel = self.own_accel(frame.attitude_rad);
         if let Ok(e) = &estimate {
             if !frame.repeated {
-                if self
-                    .motion
-                    .update(frame.t_sample_s, e.position_m, e.position_std_m, accel)
-                {
+                if self.motion.update(frame.t_sample_s, e.position_m, e.position_std_m, accel) {
                     self.last_valid = Some((frame.t_sample_s, *e));
                 }
             } else if self.last_valid.is_none() {
                 self.last_valid = Some((frame.t_sample_s, *e));
             }
         }
-        let fresh = self
-            .last_valid
-            .filter(|(t, _)| now_s - t <= STALE_ESTIMATE_S);
+        let fresh = self.last_valid.filter(|(t, _)| now_s - t <= STALE_ESTIMATE_S);
         let t_cmd = now_s + self.cfg.control.latency_s;
         let motion = if self.cfg.control.feed_forward {
             self.motion.predict_to(t_cmd, accel)
@@ -208,17 +199,10 @@ impl FlightStack {
         }
         let yaw = self.last_valid.map(|(_, e)| e.yaw_rad);
         let skid = position.map(|p| self.cfg.mission.skid_height_m(p.z));
-        let adapt = matches!(
-            out.state,
-            State::Departure | State::Tracking | State::Approach
-        ) || (out.state == State::Start && skid.is_some_and(|h| h > 0.05));
-        let raw = self.controller.step(&ControlInput {
-            now_s,
-            motion,
-            yaw_rad: yaw,
-            adapt_hover: adapt,
-            flight: out.flight,
-        });
+        let adapt = matches!(out.state, State::Departure | State::Tracking | State::Approach)
+            || (out.state == State::Start && skid.is_some_and(|h| h > 0.05));
+        let raw =
+            self.controller.step(&ControlInput { now_s, motion, yaw_rad: yaw, adapt_hover: adapt, flight: out.flight });
         let request = match out.flight {
             Flight::Off | Flight::Release => {
                 self.clamp.reset();
@@ -229,18 +213,14 @@ impl FlightStack {
                 self.clamp.reset();
                 AutopilotRequest::StopMotors
             }
-            Flight::Position { .. } | Flight::Level { .. } => {
-                AutopilotRequest::Sticks(self.clamp.apply(raw, now_s))
-            }
+            Flight::Position { .. } | Flight::Level { .. } => AutopilotRequest::Sticks(self.clamp.apply(raw, now_s)),
         };
         if let AutopilotRequest::Sticks(c) = request {
             self.last_command = c;
         }
         // Pan/tilt: centre the spots' centroid.
         let offset = centroid_offset(&frame.slots, &self.cfg.estimator.camera);
-        let pan_tilt_rad = self
-            .pan_tilt
-            .step(offset, (frame.pan_rad, frame.tilt_rad), now_s);
+        let pan_tilt_rad = self.pan_tilt.step(offset, (frame.pan_rad, frame.tilt_rad), now_s);
         let setpoint = match out.flight {
             Flight::Position { setpoint, .. } => Some(setpoint),
             _ => None,
@@ -260,10 +240,7 @@ impl FlightStack {
 }
 
 /// Angular offset (right, down) of the visible spots' centroid from the principal point.
-fn centroid_offset(
-    slots: &[Option<Blob>; 4],
-    cam: &crate::estimate::geometry::CameraModel,
-) -> Option<(f64, f64)> {
+fn centroid_offset(slots: &[Option<Blob>; 4], cam: &crate::estimate::geometry::CameraModel) -> Option<(f64, f64)> {
     let (mut su, mut sv, mut n) = (0.0, 0.0, 0.0);
     for b in slots.iter().flatten() {
         su += b.u_px as f64;

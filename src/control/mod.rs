@@ -75,30 +75,9 @@ pub struct ControlConfig {
 impl Default for ControlConfig {
     fn default() -> Self {
         ControlConfig {
-            xy: PidGains {
-                kp: 6.0,
-                ki: 1.0,
-                kd: 3.6,
-                kdd: 0.0,
-                i_limit: 1.5,
-                out_limit: 3.5,
-            },
-            z: PidGains {
-                kp: 1100.0,
-                ki: 0.0,
-                kd: 450.0,
-                kdd: 0.0,
-                i_limit: 0.0,
-                out_limit: 900.0,
-            },
-            yaw: PidGains {
-                kp: 2.5,
-                ki: 0.8,
-                kd: 0.0,
-                kdd: 0.0,
-                i_limit: 1.2,
-                out_limit: 2.5,
-            },
+            xy: PidGains { kp: 6.0, ki: 1.0, kd: 3.6, kdd: 0.0, i_limit: 1.5, out_limit: 3.5 },
+            z: PidGains { kp: 1100.0, ki: 0.0, kd: 450.0, kdd: 0.0, i_limit: 0.0, out_limit: 900.0 },
+            yaw: PidGains { kp: 2.5, ki: 0.8, kd: 0.0, kdd: 0.0, i_limit: 1.2, out_limit: 2.5 },
             hover: HoverThrustConfig::default(),
             feed_forward: true,
             takeoff_boost: 150.0,
@@ -113,14 +92,7 @@ impl ControlConfig {
     pub fn paper() -> Self {
         let d = ControlConfig::default();
         ControlConfig {
-            xy: PidGains {
-                kp: 5.0,
-                ki: 0.6,
-                kd: 3.2,
-                kdd: 0.15,
-                i_limit: 1.5,
-                out_limit: 3.5,
-            },
+            xy: PidGains { kp: 5.0, ki: 0.6, kd: 3.2, kdd: 0.15, i_limit: 1.5, out_limit: 3.5 },
             feed_forward: false,
             ..d
         }
@@ -184,12 +156,7 @@ impl FlightController {
 
     /// Resets integrators and the hover estimate (motors off).
     pub fn reset(&mut self) {
-        for p in [
-            &mut self.pid_x,
-            &mut self.pid_y,
-            &mut self.pid_z,
-            &mut self.pid_yaw,
-        ] {
+        for p in [&mut self.pid_x, &mut self.pid_y, &mut self.pid_z, &mut self.pid_yaw] {
             p.reset();
         }
         self.hover = HoverThrust::new(self.cfg.hover);
@@ -201,12 +168,9 @@ impl FlightController {
         let sign = |inv: bool| if inv { -1.0 } else { 1.0 };
         let to_i16 = |v: f64| v.round().clamp(-32768.0, 32767.0) as i16;
         CtrlInput {
-            pitch: to_i16(sign(s.invert_pitch) * pitch_deg * STICK_PER_DEG)
-                .saturating_add(s.trim_pitch),
-            roll: to_i16(sign(s.invert_roll) * roll_deg * STICK_PER_DEG)
-                .saturating_add(s.trim_roll),
-            yaw: to_i16(sign(s.invert_yaw) * yaw_dps * s.yaw_stick_per_dps)
-                .saturating_add(s.trim_yaw),
+            pitch: to_i16(sign(s.invert_pitch) * pitch_deg * STICK_PER_DEG).saturating_add(s.trim_pitch),
+            roll: to_i16(sign(s.invert_roll) * roll_deg * STICK_PER_DEG).saturating_add(s.trim_roll),
+            yaw: to_i16(sign(s.invert_yaw) * yaw_dps * s.yaw_stick_per_dps).saturating_add(s.trim_yaw),
             thrust: to_i16(thrust.clamp(0.0, 4095.0)),
             ctrl: ctrl::ALL_AXES,
         }
@@ -226,12 +190,9 @@ impl FlightController {
     pub fn step(&mut self, inp: &ControlInput) -> CtrlInput {
         let now = inp.now_s;
         match inp.flight {
-            Flight::Position {
-                setpoint,
-                thrust_scale,
-            } => match (inp.motion, inp.yaw_rad) {
+            Flight::Position { setpoint, velocity, thrust_scale } => match (inp.motion, inp.yaw_rad) {
                 (Some(m), Some(yaw)) => {
-                    self.position(&m, yaw, setpoint, thrust_scale, inp.adapt_hover, now)
+                    self.position(&m, yaw, (setpoint, velocity), thrust_scale, inp.adapt_hover, now)
                 }
                 _ => self.level(0.0),
             },
@@ -251,19 +212,15 @@ impl FlightController {
         &mut self,
         m: &MotionState,
         yaw: f64,
-        sp: Vector3<f64>,
+        (sp, sp_vel): (Vector3<f64>, Vector3<f64>),
         thrust_scale: f64,
         adapt: bool,
         now: f64,
     ) -> CtrlInput {
         let e = sp - m.position_m;
         let ff = self.cfg.feed_forward;
-        let rate = |i: usize| ff.then_some(-m.velocity_mps[i]);
-        let mut a = Vector3::new(
-            self.pid_x.step(e.x, rate(0), now),
-            self.pid_y.step(e.y, rate(1), now),
-            0.0,
-        );
+        let rate = |i: usize| ff.then_some(sp_vel[i] - m.velocity_mps[i]);
+        let mut a = Vector3::new(self.pid_x.step(e.x, rate(0), now), self.pid_y.step(e.y, rate(1), now), 0.0);
         if ff {
             a -= m.carrier_accel_mps2;
         }
@@ -279,19 +236,15 @@ impl FlightController {
             self.boosted = true;
         }
         let t_h = self.hover.step(e.z, adapt, now);
-        let z_cmd = self.pid_z.step(e.z, ff.then_some(-m.velocity_mps.z), now);
-        let tilt_comp = 1.0 / (roll.cos() * pitch.cos()).sqrt().max(0.7);
+        let z_cmd = self.pid_z.step(e.z, ff.then_some(sp_vel.z - m.velocity_mps.z), now);
+        // Keep the vertical component of the thrust while tilted.
+        let tilt_comp = 1.0 / (roll.cos() * pitch.cos()).max(0.8);
         let thrust = (t_h + z_cmd) * tilt_comp * thrust_scale.clamp(0.0, 1.0);
 
         // Keep the nose on the pattern: the wanted yaw is the bearing of P.
         let want = m.position_m.y.atan2(m.position_m.x);
         let yaw_rate = self.pid_yaw.step(wrap_angle(want - yaw), None, now);
-        self.sticks(
-            pitch.to_degrees(),
-            roll.to_degrees(),
-            yaw_rate.to_degrees(),
-            thrust,
-        )
+        self.sticks(pitch.to_degrees(), roll.to_degrees(), yaw_rate.to_degrees(), thrust)
     }
 }
 
@@ -318,6 +271,7 @@ mod tests {
             adapt_hover: true,
             flight: Flight::Position {
                 setpoint: Vector3::new(1.2, 0.0, 0.2),
+                velocity: Vector3::zeros(),
                 thrust_scale: 1.0,
             },
         };
@@ -337,6 +291,7 @@ mod tests {
             adapt_hover: true,
             flight: Flight::Position {
                 setpoint: Vector3::new(1.2, 0.0, 0.2),
+                velocity: Vector3::zeros(),
                 thrust_scale: 1.0,
             },
         };
@@ -358,13 +313,7 @@ mod tests {
     #[test]
     fn off_resets_and_commands_nothing() {
         let mut c = FlightController::new(ControlConfig::default());
-        let inp = ControlInput {
-            now_s: 0.0,
-            motion: None,
-            yaw_rad: None,
-            adapt_hover: false,
-            flight: Flight::Off,
-        };
+        let inp = ControlInput { now_s: 0.0, motion: None, yaw_rad: None, adapt_hover: false, flight: Flight::Off };
         assert_eq!(c.step(&inp), CtrlInput::default());
     }
 }

@@ -39,10 +39,7 @@ impl PanTiltController {
     pub fn new(cfg: PanTiltConfig) -> Self {
         PanTiltController {
             cfg,
-            command: (
-                cfg.safe_pan_deg.to_radians(),
-                cfg.safe_tilt_deg.to_radians(),
-            ),
+            command: (cfg.safe_pan_deg.to_radians(), cfg.safe_tilt_deg.to_radians()),
             last_s: None,
         }
     }
@@ -53,12 +50,7 @@ impl PanTiltController {
 
     /// Updates from the pattern's image offset from the principal point, as angles
     /// (right and down positive), measured at servo angles `measured`.
-    pub fn step(
-        &mut self,
-        offset_rad: Option<(f64, f64)>,
-        measured: (f64, f64),
-        now_s: f64,
-    ) -> (f64, f64) {
+    pub fn step(&mut self, offset_rad: Option<(f64, f64)>, measured: (f64, f64), now_s: f64) -> (f64, f64) {
         let dt = self.last_s.map_or(0.0, |t| (now_s - t).clamp(0.0, 0.05));
         self.last_s = Some(now_s);
         if let Some((right, down)) = offset_rad.filter(|(a, b)| a.is_finite() && b.is_finite()) {
@@ -73,10 +65,7 @@ impl PanTiltController {
         }
         let p = self.cfg.pan_limit_deg.to_radians();
         self.command.0 = self.command.0.clamp(-p, p);
-        self.command.1 = self.command.1.clamp(
-            self.cfg.tilt_min_deg.to_radians(),
-            self.cfg.tilt_max_deg.to_radians(),
-        );
+        self.command.1 = self.command.1.clamp(self.cfg.tilt_min_deg.to_radians(), self.cfg.tilt_max_deg.to_radians());
         self.command
     }
 }
@@ -95,9 +84,7 @@ mod tests {
             c.step(Some((1.0, 1.0)), c.command(), 0.02 + i as f64 * 0.01);
         }
         let (pan, tilt) = c.command();
-        assert!(
-            (pan + 60f64.to_radians()).abs() < 1e-9 && (tilt - 60f64.to_radians()).abs() < 1e-9
-        );
+        assert!((pan + 60f64.to_radians()).abs() < 1e-9 && (tilt - 60f64.to_radians()).abs() < 1e-9);
         let before = c.command();
         assert_eq!(c.step(Some((f64::NAN, 0.0)), before, 20.0), before);
     }

@@ -20,14 +20,7 @@ pub struct PidGains {
 
 impl PidGains {
     pub fn validate(&self) -> Result<(), String> {
-        let all = [
-            self.kp,
-            self.ki,
-            self.kd,
-            self.kdd,
-            self.i_limit,
-            self.out_limit,
-        ];
+        let all = [self.kp, self.ki, self.kd, self.kdd, self.i_limit, self.out_limit];
         if all.iter().any(|g| !g.is_finite() || *g < 0.0) {
             return Err("gains and limits must be finite and not negative".into());
         }
@@ -53,13 +46,7 @@ pub struct Pid {
 
 impl Pid {
     pub fn new(gains: PidGains) -> Self {
-        Pid {
-            gains,
-            integral: 0.0,
-            prev: None,
-            dd_filtered: 0.0,
-            output: 0.0,
-        }
+        Pid { gains, integral: 0.0, prev: None, dd_filtered: 0.0, output: 0.0 }
     }
 
     pub fn reset(&mut self) {
@@ -81,10 +68,7 @@ impl Pid {
             return self.output;
         }
         let g = self.gains;
-        let dt = self
-            .prev
-            .map(|(t, _, _)| now_s - t)
-            .filter(|dt| *dt > 1e-6 && *dt <= MAX_DT_S);
+        let dt = self.prev.map(|(t, _, _)| now_s - t).filter(|dt| *dt > 1e-6 && *dt <= MAX_DT_S);
         let de = match (rate, dt, self.prev) {
             (Some(r), _, _) => r,
             (None, Some(dt), Some((_, e0, _))) => (error - e0) / dt,
@@ -104,8 +88,7 @@ impl Pid {
             let trial = unclamped_pd + g.ki * (self.integral + error * dt);
             let saturating = trial.abs() > g.out_limit && trial.signum() == error.signum();
             if !saturating && g.ki > 0.0 {
-                self.integral =
-                    (self.integral + error * dt).clamp(-g.i_limit / g.ki, g.i_limit / g.ki);
+                self.integral = (self.integral + error * dt).clamp(-g.i_limit / g.ki, g.i_limit / g.ki);
             }
         }
         self.prev = Some((now_s, error, de));
@@ -119,14 +102,7 @@ mod tests {
     use super::*;
 
     fn gains() -> PidGains {
-        PidGains {
-            kp: 2.0,
-            ki: 1.0,
-            kd: 0.5,
-            kdd: 0.0,
-            i_limit: 1.0,
-            out_limit: 3.0,
-        }
+        PidGains { kp: 2.0, ki: 1.0, kd: 0.5, kdd: 0.0, i_limit: 1.0, out_limit: 3.0 }
     }
 
     #[test]
@@ -171,13 +147,7 @@ mod tests {
 
     #[test]
     fn second_derivative_term_reacts_to_acceleration() {
-        let mut p = Pid::new(PidGains {
-            kp: 0.0,
-            ki: 0.0,
-            kd: 0.0,
-            kdd: 1.0,
-            ..gains()
-        });
+        let mut p = Pid::new(PidGains { kp: 0.0, ki: 0.0, kd: 0.0, kdd: 1.0, ..gains() });
         let mut out = 0.0;
         for i in 0..50 {
             let t = i as f64 * 0.004;

@@ -13,12 +13,7 @@ pub struct SetpointRamp {
 
 impl SetpointRamp {
     pub fn new(start: Vector3<f64>, goal: Vector3<f64>, speed_mps: f64) -> Self {
-        SetpointRamp {
-            current: start,
-            goal,
-            speed_mps,
-            last_s: None,
-        }
+        SetpointRamp { current: start, goal, speed_mps, last_s: None }
     }
 
     /// Advances to `now_s` and returns the setpoint.
@@ -33,6 +28,16 @@ impl SetpointRamp {
             self.current += to_goal.normalize() * max_step;
         }
         self.current
+    }
+
+    /// Velocity of the setpoint now (zero once the goal is reached).
+    pub fn velocity(&self) -> Vector3<f64> {
+        let to_goal = self.goal - self.current;
+        if to_goal.norm() < 1e-9 {
+            Vector3::zeros()
+        } else {
+            to_goal.normalize() * self.speed_mps
+        }
     }
 
     pub fn reached(&self) -> bool {

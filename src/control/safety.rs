@@ -32,15 +32,10 @@ impl Default for SafetyConfig {
 impl SafetyConfig {
     pub fn validate(&self) -> Result<(), String> {
         if !(0.0..=45.0).contains(&self.max_tilt_deg) {
-            return Err(format!(
-                "safety.max_tilt_deg = {} must be within 0–45",
-                self.max_tilt_deg
-            ));
+            return Err(format!("safety.max_tilt_deg = {} must be within 0–45", self.max_tilt_deg));
         }
         if !(0..=1700).contains(&self.max_yaw_stick) {
-            return Err(
-                "safety.max_yaw_stick must be within 0–1700 (±2047 is the motor gesture)".into(),
-            );
+            return Err("safety.max_yaw_stick must be within 0–1700 (±2047 is the motor gesture)".into());
         }
         if !(0..=4095).contains(&self.max_thrust_stick) {
             return Err("safety.max_thrust_stick must be within 0–4095".into());
@@ -64,11 +59,7 @@ pub struct CommandClamp {
 
 impl CommandClamp {
     pub fn new(cfg: SafetyConfig) -> Self {
-        CommandClamp {
-            cfg,
-            last: None,
-            clamped: 0,
-        }
+        CommandClamp { cfg, last: None, clamped: 0 }
     }
 
     /// Clamps `c` to the limits and to the rate limits relative to the previous command.
@@ -95,12 +86,7 @@ impl CommandClamp {
                 out.thrust = limit(out.thrust, prev.thrust, self.cfg.max_thrust_rate_per_s);
             }
         }
-        if out
-            != (CtrlInput {
-                ctrl: c.ctrl & ctrl::ALL_AXES,
-                ..c
-            })
-        {
+        if out != (CtrlInput { ctrl: c.ctrl & ctrl::ALL_AXES, ..c }) {
             self.clamped += 1;
         }
         self.last = Some((out, now_s));
@@ -120,46 +106,12 @@ mod tests {
     #[test]
     fn clamps_and_rate_limits() {
         let mut c = CommandClamp::new(SafetyConfig::default());
-        let out = c.apply(
-            CtrlInput {
-                pitch: 2000,
-                roll: -2000,
-                yaw: 2047,
-                thrust: 4095,
-                ctrl: 0x7F,
-            },
-            0.0,
-        );
-        assert_eq!(
-            out,
-            CtrlInput {
-                pitch: 800,
-                roll: -800,
-                yaw: 1200,
-                thrust: 3600,
-                ctrl: 0x0F
-            }
-        );
-        let out = c.apply(
-            CtrlInput {
-                pitch: -800,
-                roll: 800,
-                yaw: 0,
-                thrust: 3600,
-                ctrl: 0x0F,
-            },
-            0.004,
-        );
+        let out = c.apply(CtrlInput { pitch: 2000, roll: -2000, yaw: 2047, thrust: 4095, ctrl: 0x7F }, 0.0);
+        assert_eq!(out, CtrlInput { pitch: 800, roll: -800, yaw: 1200, thrust: 3600, ctrl: 0x0F });
+        let out = c.apply(CtrlInput { pitch: -800, roll: 800, yaw: 0, thrust: 3600, ctrl: 0x0F }, 0.004);
         // 400 °/s · 40/° · 4 ms = 64 units per step
         assert_eq!((out.pitch, out.roll), (736, -736));
-        let out = c.apply(
-            CtrlInput {
-                thrust: 0,
-                ctrl: 0x0F,
-                ..CtrlInput::default()
-            },
-            0.008,
-        );
+        let out = c.apply(CtrlInput { thrust: 0, ctrl: 0x0F, ..CtrlInput::default() }, 0.008);
         assert_eq!(out.thrust, 0, "thrust cuts are never delayed");
         assert!(c.clamped >= 2);
     }

@@ -16,12 +16,7 @@ pub struct HoverThrustConfig {
 
 impl Default for HoverThrustConfig {
     fn default() -> Self {
-        HoverThrustConfig {
-            initial: 2100.0,
-            rate_per_m_s: 600.0,
-            min: 1500.0,
-            max: 3200.0,
-        }
+        HoverThrustConfig { initial: 2100.0, rate_per_m_s: 600.0, min: 1500.0, max: 3200.0 }
     }
 }
 
@@ -34,11 +29,7 @@ pub struct HoverThrust {
 
 impl HoverThrust {
     pub fn new(cfg: HoverThrustConfig) -> Self {
-        HoverThrust {
-            cfg,
-            value: cfg.initial,
-            last_s: None,
-        }
+        HoverThrust { cfg, value: cfg.initial, last_s: None }
     }
 
     pub fn value(&self) -> f64 {
@@ -51,8 +42,7 @@ impl HoverThrust {
         let dt = self.last_s.map_or(0.0, |t| (now_s - t).clamp(0.0, 0.1));
         self.last_s = Some(now_s);
         if adapt && height_error_m.is_finite() {
-            self.value = (self.value
-                + self.cfg.rate_per_m_s * height_error_m.clamp(-0.3, 0.3) * dt)
+            self.value = (self.value + self.cfg.rate_per_m_s * height_error_m.clamp(-0.3, 0.3) * dt)
                 .clamp(self.cfg.min, self.cfg.max);
         }
         self.value

@@ -140,12 +140,7 @@ pub fn body_from_pattern(yaw_rad: f64, roll_rad: f64, pitch_rad: f64) -> Matrix3
 }
 
 /// Direction of gravity in camera coordinates from IMU roll/pitch and servo angles.
-pub fn camera_down_vector(
-    roll_rad: f64,
-    pitch_rad: f64,
-    pan_rad: f64,
-    tilt_rad: f64,
-) -> Vector3<f64> {
+pub fn camera_down_vector(roll_rad: f64, pitch_rad: f64, pan_rad: f64, tilt_rad: f64) -> Vector3<f64> {
     let (sr, cr) = roll_rad.sin_cos();
     let (sp, cp) = pitch_rad.sin_cos();
     let down_body = Vector3::new(-sp, sr * cp, cr * cp);
@@ -154,11 +149,7 @@ pub fn camera_down_vector(
 
 /// Yaw of the UAV body (counter-clockwise from facing the pattern along −x) given the
 /// rotation from pattern to camera coordinates and the servo angles.
-pub fn body_yaw_from_camera(
-    camera_from_pattern: &Matrix3<f64>,
-    pan_rad: f64,
-    tilt_rad: f64,
-) -> f64 {
+pub fn body_yaw_from_camera(camera_from_pattern: &Matrix3<f64>, pan_rad: f64, tilt_rad: f64) -> f64 {
     let pattern_from_body = camera_from_pattern.transpose() * camera_from_body(pan_rad, tilt_rad);
     let forward = pattern_from_body * Vector3::new(1.0, 0.0, 0.0);
     wrap_angle(forward.y.atan2(forward.x) - std::f64::consts::PI)
@@ -199,24 +190,17 @@ mod tests {
 
     #[test]
     fn down_vector_agrees_with_the_full_rotation_chain() {
-        for &(yaw, roll, pitch, pan, tilt) in
-            &[(0.3, 0.1, -0.2, 0.4, 0.3), (-1.0, -0.3, 0.25, -0.5, 0.1)]
-        {
+        for &(yaw, roll, pitch, pan, tilt) in &[(0.3, 0.1, -0.2, 0.4, 0.3), (-1.0, -0.3, 0.25, -0.5, 0.1)] {
             let r = camera_from_body(pan, tilt) * body_from_pattern(yaw, roll, pitch);
             let via_chain = r * Vector3::new(0.0, 0.0, -1.0);
             let direct = camera_down_vector(roll, pitch, pan, tilt);
-            assert!(
-                (via_chain - direct).norm() < 1e-12,
-                "{via_chain:?} vs {direct:?}"
-            );
+            assert!((via_chain - direct).norm() < 1e-12, "{via_chain:?} vs {direct:?}");
         }
     }
 
     #[test]
     fn body_yaw_round_trips_through_the_camera_rotation() {
-        for &(yaw, roll, pitch, pan, tilt) in
-            &[(0.3, 0.1, -0.2, 0.4, 0.3), (-2.0, 0.0, 0.0, 0.0, 0.0)]
-        {
+        for &(yaw, roll, pitch, pan, tilt) in &[(0.3, 0.1, -0.2, 0.4, 0.3), (-2.0, 0.0, 0.0, 0.0, 0.0)] {
             let r = camera_from_body(pan, tilt) * body_from_pattern(yaw, roll, pitch);
             let back = body_yaw_from_camera(&r, pan, tilt);
             assert!(close(wrap_angle(back - yaw), 0.0, 1e-9), "{back} vs {yaw}");
@@ -229,10 +213,7 @@ mod tests {
         let r = camera_from_body(0.0, 0.0) * body_from_pattern(0.0, 0.0, 0.0);
         let c = Vector3::new(1.0, 0.0, 0.0);
         let p = r * (Vector3::zeros() - c);
-        assert!(
-            close(p.x, 0.0, 1e-12) && close(p.y, 0.0, 1e-12) && p.z > 0.0,
-            "{p:?}"
-        );
+        assert!(close(p.x, 0.0, 1e-12) && close(p.y, 0.0, 1e-12) && p.z > 0.0, "{p:?}");
         // R (+y) is on the UAV's right, so right in the image.
         let pr = r * (Led::R.position_m() - c);
         assert!(pr.x > 0.0);
@@ -243,11 +224,7 @@ mod tests {
 
     #[test]
     fn distortion_round_trips() {
-        let cam = CameraModel {
-            k1: -0.08,
-            k2: 0.01,
-            ..CameraModel::default()
-        };
+        let cam = CameraModel { k1: -0.08, k2: 0.01, ..CameraModel::default() };
         let p = Vector3::new(0.2, -0.15, 1.0);
         let px = cam.project(&p).unwrap();
         let n = cam.normalize(px.x, px.y);
@@ -256,11 +233,7 @@ mod tests {
 
     #[test]
     fn wrap_angle_stays_in_range() {
-        assert!(close(
-            wrap_angle(3.0 * std::f64::consts::PI),
-            std::f64::consts::PI,
-            1e-12
-        ));
+        assert!(close(wrap_angle(3.0 * std::f64::consts::PI), std::f64::consts::PI, 1e-12));
         assert!(close(wrap_angle(-0.5), -0.5, 1e-12));
     }
 }

@@ -81,10 +81,7 @@ pub fn identify(spots: &[Vector2<f64>; 4]) -> Result<Identified, IdentifyError> 
     let (m1, m2) = (spots[idx[1]], spots[idx[2]]);
     let (t, f) = if m1.y <= m2.y { (m1, m2) } else { (m2, m1) };
     let span = (r - l).norm();
-    let max_off = [t, f]
-        .iter()
-        .map(|&p| signed_offset_from_line(l, r, p).abs())
-        .fold(0.0, f64::max);
+    let max_off = [t, f].iter().map(|&p| signed_offset_from_line(l, r, p).abs()).fold(0.0, f64::max);
     if max_off < 1e-3 * span.max(1.0) {
         return Err(IdentifyError::Collinear);
     }
@@ -104,12 +101,7 @@ mod tests {
 
     #[test]
     fn assigns_by_the_paper_rule_in_any_slot_order() {
-        let base = [
-            v(400.0, 380.0),
-            v(620.0, 382.0),
-            v(510.0, 300.0),
-            v(512.0, 420.0),
-        ];
+        let base = [v(400.0, 380.0), v(620.0, 382.0), v(510.0, 300.0), v(512.0, 420.0)];
         let perms = [[0, 1, 2, 3], [3, 2, 1, 0], [2, 0, 3, 1], [1, 3, 0, 2]];
         for p in perms {
             let s = [base[p[0]], base[p[1]], base[p[2]], base[p[3]]];
@@ -136,18 +128,7 @@ mod tests {
 
     #[test]
     fn collect_skips_empty_slots() {
-        let slots = [
-            None,
-            Some(Spot {
-                u_px: 1.0,
-                v_px: 2.0,
-            }),
-            None,
-            Some(Spot {
-                u_px: 3.0,
-                v_px: 4.0,
-            }),
-        ];
+        let slots = [None, Some(Spot { u_px: 1.0, v_px: 2.0 }), None, Some(Spot { u_px: 3.0, v_px: 4.0 })];
         let (pts, n) = collect(&slots);
         assert_eq!(n, 2);
         assert_eq!(pts[0], v(1.0, 2.0));

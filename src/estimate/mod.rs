@@ -132,11 +132,7 @@ const WORLD: [Led; 4] = [Led::L, Led::R, Led::T, Led::F];
 impl Estimator {
     pub fn new(cfg: EstimatorConfig) -> Self {
         let sigma_px = (cfg.pixel_sigma_px.powi(2) + 1.0 / 12.0).sqrt();
-        Estimator {
-            sigma_norm: sigma_px / cfg.camera.focal_px,
-            rho: 1.0 / cfg.camera.focal_px,
-            cfg,
-        }
+        Estimator { sigma_norm: sigma_px / cfg.camera.focal_px, rho: 1.0 / cfg.camera.focal_px, cfg }
     }
 
     pub fn config(&self) -> &EstimatorConfig {
@@ -176,13 +172,7 @@ impl Estimator {
         let p = paper::position(&angles)?;
         Ok(Estimate {
             position_m: p,
-            yaw_rad: geometry::wrap_angle(paper::yaw(
-                &p,
-                &id,
-                self.cfg.camera.principal_u_px,
-                self.rho,
-                obs.pan_rad,
-            )),
+            yaw_rad: geometry::wrap_angle(paper::yaw(&p, &id, self.cfg.camera.principal_u_px, self.rho, obs.pan_rad)),
             // The paper gives no uncertainty; report its own ~5 % figure per axis.
             position_std_m: Vector3::repeat(0.05 * p.norm()),
             residual_px: f64::NAN,
@@ -193,32 +183,21 @@ impl Estimator {
 
     fn down_prior(&self, obs: &Observation) -> Option<(Vector3<f64>, f64)> {
         obs.attitude_rad.map(|(roll, pitch)| {
-            (
-                camera_down_vector(roll, pitch, obs.pan_rad, obs.tilt_rad),
-                self.cfg.prior_sigma_deg.to_radians(),
-            )
+            (camera_down_vector(roll, pitch, obs.pan_rad, obs.tilt_rad), self.cfg.prior_sigma_deg.to_radians())
         })
     }
 
     /// Four spots: identification, P3P on L, R, F with T picking the branch, refinement.
     /// If the paper's assignment does not fit, T and F swapped is tried (a camera below
     /// the LED plane sees F above the L–R line).
-    fn refined_four(
-        &self,
-        pts: &[Vector2<f64>; 4],
-        obs: &Observation,
-    ) -> Result<Estimate, EstimateError> {
+    fn refined_four(&self, pts: &[Vector2<f64>; 4], obs: &Observation) -> Result<Estimate, EstimateError> {
         let id = identify(pts)?;
         let prior = self.down_prior(obs);
         let first = self.fit_four(&id, prior);
         let best = match first {
             Some((pose, chi2)) if chi2 <= self.cfg.max_chi2 => Some((pose, chi2, id)),
             _ => {
-                let swapped = Identified {
-                    t: id.f,
-                    f: id.t,
-                    ..id
-                };
+                let swapped = Identified { t: id.f, f: id.t, ..id };
                 let second = self.fit_four(&swapped, prior).map(|(p, c)| (p, c, swapped));
                 match (first.map(|(p, c)| (p, c, id)), second) {
                     (Some(a), Some(b)) => Some(if a.1 <= b.1 { a } else { b }),
@@ -238,25 +217,14 @@ impl Estimator {
         [id.l, id.r, id.t, id.f].map(|p| cam.normalize(p.x, p.y))
     }
 
-    fn fit_four(
-        &self,
-        id: &Identified,
-        prior: Option<(Vector3<f64>, f64)>,
-    ) -> Option<(refine::Refined, f64)> {
+    fn fit_four(&self, id: &Identified, prior: Option<(Vector3<f64>, f64)>) -> Option<(refine::Refined, f64)> {
         let image = self.normalized(id);
         let world = WORLD.map(Led::position_m);
         let bearing = |m: &Vector2<f64>| Vector3::new(m.x, m.y, 1.0).normalize();
         // Solve with L, R, F (the best-conditioned triple); T ranks the branches.
-        let candidates = p3p::solve(
-            &[bearing(&image[0]), bearing(&image[1]), bearing(&image[3])],
-            &[world[0], world[1], world[3]],
-        );
-        let problem = Problem {
-            world: &world,
-            image: &image,
-            sigma_norm: self.sigma_norm,
-            down_prior: prior,
-        };
+        let candidates =
+            p3p::solve(&[bearing(&image[0]), bearing(&image[1]), bearing(&image[3])], &[world[0], world[1], world[3]]);
+        let problem = Problem { world: &world, image: &image, sigma_norm: self.sigma_norm, down_prior: prior };
         let start = candidates
             .as_slice()
             .iter()
@@ -270,11 +238,7 @@ impl Estimator {
 
     /// Three spots with the IMU prior: every choice of the missing LED is tried; the
     /// assignment of the remaining three follows the paper's rule.
-    fn refined_three(
-        &self,
-        pts: &[Vector2<f64>; 4],
-        obs: &Observation,
-    ) -> Result<Estimate, EstimateError> {
+    fn refined_three(&self, pts: &[Vector2<f64>; 4], obs: &Observation) -> Result<Estimate, EstimateError> {
         let prior = self.down_prior(obs);
         let mut s = [pts[0], pts[1], pts[2]];
         if s.iter().any(|p| !p.x.is_finite() || !p.y.is_finite()) {
@@ -282,16 +246,8 @@ impl Estimator {
         }
         s.sort_unstable_by(|a, b| a.x.total_cmp(&b.x));
         let (left, mid, right) = (s[0], s[1], s[2]);
-        let (upper, lower) = if mid.y <= right.y {
-            (mid, right)
-        } else {
-            (right, mid)
-        };
-        let (upper_l, lower_l) = if left.y <= mid.y {
-            (left, mid)
-        } else {
-            (mid, left)
-        };
+        let (upper, lower) = if mid.y <= right.y { (mid, right) } else { (right, mid) };
+        let (upper_l, lower_l) = if left.y <= mid.y { (left, mid) } else { (mid, left) };
         let hypotheses: [([Led; 3], [Vector2<f64>; 3]); 4] = [
             ([Led::L, Led::F, Led::R], [left, mid, right]),
             ([Led::L, Led::T, Led::R], [left, mid, right]),
@@ -304,12 +260,7 @@ impl Estimator {
             let image = px.map(|p| cam.normalize(p.x, p.y));
             let world = leds.map(Led::position_m);
             let bearings = image.map(|m| Vector3::new(m.x, m.y, 1.0).normalize());
-            let problem = Problem {
-                world: &world,
-                image: &image,
-                sigma_norm: self.sigma_norm,
-                down_prior: prior,
-            };
+            let problem = Problem { world: &world, image: &image, sigma_norm: self.sigma_norm, down_prior: prior };
             let candidates = p3p::solve(&bearings, &world);
             let Some(start) = candidates
                 .as_slice()
@@ -335,43 +286,24 @@ impl Estimator {
         for (i, led) in WORLD.iter().enumerate() {
             full[i] = match leds.iter().position(|l| l == led) {
                 Some(k) => px[k],
-                None => self
-                    .cfg
-                    .camera
-                    .project(&(r.pose.rotation * (led.position_m() - r.pose.centre)))
-                    .unwrap_or(px[0]),
+                None => {
+                    self.cfg.camera.project(&(r.pose.rotation * (led.position_m() - r.pose.centre))).unwrap_or(px[0])
+                }
             };
         }
-        let id = Identified {
-            l: full[0],
-            r: full[1],
-            t: full[2],
-            f: full[3],
-        };
+        let id = Identified { l: full[0], r: full[1], t: full[2], f: full[3] };
         Ok(self.finish(&r, &id, obs, 3))
     }
 
-    fn finish(
-        &self,
-        r: &refine::Refined,
-        id: &Identified,
-        obs: &Observation,
-        used: usize,
-    ) -> Estimate {
+    fn finish(&self, r: &refine::Refined, id: &Identified, obs: &Observation, used: usize) -> Estimate {
         let pose: &PoseCandidate = &r.pose;
         let cov = r.covariance;
         let residual_dims = (2 * used) as f64;
         Estimate {
             position_m: pose.centre,
             yaw_rad: body_yaw_from_camera(&pose.rotation, obs.pan_rad, obs.tilt_rad),
-            position_std_m: Vector3::new(
-                cov[(0, 0)].sqrt(),
-                cov[(1, 1)].sqrt(),
-                cov[(2, 2)].sqrt(),
-            ),
-            residual_px: (r.chi2 / residual_dims).sqrt()
-                * self.sigma_norm
-                * self.cfg.camera.focal_px,
+            position_std_m: Vector3::new(cov[(0, 0)].sqrt(), cov[(1, 1)].sqrt(), cov[(2, 2)].sqrt()),
+            residual_px: (r.chi2 / residual_dims).sqrt() * self.sigma_norm * self.cfg.camera.focal_px,
             confidence: paper::confidence(&pose.centre, id, self.rho),
             spots_used: used,
         }

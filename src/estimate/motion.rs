@@ -42,10 +42,7 @@ struct Axis {
 
 impl Axis {
     fn new(pos: f64, std: f64) -> Self {
-        Axis {
-            x: Vector3::new(pos, 0.0, 0.0),
-            p: Matrix3::from_diagonal(&Vector3::new(std * std, 0.25, 0.25)),
-        }
+        Axis { x: Vector3::new(pos, 0.0, 0.0), p: Matrix3::from_diagonal(&Vector3::new(std * std, 0.25, 0.25)) }
     }
 
     fn transition(dt: f64) -> Matrix3<f64> {
@@ -62,9 +59,8 @@ impl Axis {
         let qa = cfg.accel_noise_mps2.powi(2);
         let qd = cfg.carrier_accel_walk.powi(2) * dt;
         let g = Vector3::new(0.5 * dt * dt, dt, 0.0);
-        self.p = f * self.p * f.transpose()
-            + g * g.transpose() * qa
-            + Matrix3::from_diagonal(&Vector3::new(0.0, 0.0, qd));
+        self.p =
+            f * self.p * f.transpose() + g * g.transpose() * qa + Matrix3::from_diagonal(&Vector3::new(0.0, 0.0, qd));
     }
 
     /// Returns false when the measurement fails the gate.
@@ -102,12 +98,7 @@ pub struct MotionFilter {
 
 impl MotionFilter {
     pub fn new(cfg: MotionFilterConfig) -> Self {
-        MotionFilter {
-            cfg,
-            axes: None,
-            t_s: 0.0,
-            rejected_in_row: 0,
-        }
+        MotionFilter { cfg, axes: None, t_s: 0.0, rejected_in_row: 0 }
     }
 
     pub fn reset(&mut self) {
@@ -142,13 +133,7 @@ impl MotionFilter {
 
     /// Fuses a position measurement taken at `t_s` (after predicting to it). Returns
     /// false if it was gated out.
-    pub fn update(
-        &mut self,
-        t_s: f64,
-        position: Vector3<f64>,
-        std: Vector3<f64>,
-        uav_accel: Vector3<f64>,
-    ) -> bool {
+    pub fn update(&mut self, t_s: f64, position: Vector3<f64>, std: Vector3<f64>, uav_accel: Vector3<f64>) -> bool {
         if !position.iter().chain(std.iter()).all(|v| v.is_finite()) {
             return false;
         }
@@ -187,11 +172,7 @@ impl MotionFilter {
             position_m: Vector3::new(x[0][0], x[1][0], x[2][0]),
             velocity_mps: Vector3::new(x[0][1], x[1][1], x[2][1]),
             carrier_accel_mps2: Vector3::new(x[0][2], x[1][2], x[2][2]),
-            position_std_m: Vector3::new(
-                axes[0].p[(0, 0)].sqrt(),
-                axes[1].p[(0, 0)].sqrt(),
-                axes[2].p[(0, 0)].sqrt(),
-            ),
+            position_std_m: Vector3::new(axes[0].p[(0, 0)].sqrt(), axes[1].p[(0, 0)].sqrt(), axes[2].p[(0, 0)].sqrt()),
         })
     }
 }
@@ -211,11 +192,7 @@ mod tests {
             f.update(t, p, std, Vector3::zeros());
         }
         let s = f.predict_to(8.0, Vector3::zeros()).unwrap();
-        assert!(
-            (s.carrier_accel_mps2.x - 0.3).abs() < 0.05,
-            "{:?}",
-            s.carrier_accel_mps2
-        );
+        assert!((s.carrier_accel_mps2.x - 0.3).abs() < 0.05, "{:?}", s.carrier_accel_mps2);
         assert!((s.velocity_mps.x - 0.3 * 8.0).abs() < 0.05);
     }
 
@@ -223,25 +200,10 @@ mod tests {
     fn gates_a_wild_measurement_and_ignores_nan() {
         let mut f = MotionFilter::new(MotionFilterConfig::default());
         for i in 0..500 {
-            f.update(
-                i as f64 * 0.004,
-                Vector3::new(1.0, 0.0, 0.2),
-                Vector3::repeat(0.005),
-                Vector3::zeros(),
-            );
+            f.update(i as f64 * 0.004, Vector3::new(1.0, 0.0, 0.2), Vector3::repeat(0.005), Vector3::zeros());
         }
-        assert!(!f.update(
-            2.0,
-            Vector3::new(3.0, 0.0, 0.2),
-            Vector3::repeat(0.005),
-            Vector3::zeros()
-        ));
-        assert!(!f.update(
-            2.004,
-            Vector3::new(f64::NAN, 0.0, 0.2),
-            Vector3::repeat(0.005),
-            Vector3::zeros()
-        ));
+        assert!(!f.update(2.0, Vector3::new(3.0, 0.0, 0.2), Vector3::repeat(0.005), Vector3::zeros()));
+        assert!(!f.update(2.004, Vector3::new(f64::NAN, 0.0, 0.2), Vector3::repeat(0.005), Vector3::zeros()));
         let s = f.predict_to(2.004, Vector3::zeros()).unwrap();
         assert!((s.position_m.x - 1.0).abs() < 0.01);
     }

@@ -29,19 +29,13 @@ pub struct Candidates {
 impl Candidates {
     fn new() -> Self {
         Candidates {
-            items: [PoseCandidate {
-                rotation: Matrix3::identity(),
-                centre: Vector3::zeros(),
-            }; MAX_CANDIDATES],
+            items: [PoseCandidate { rotation: Matrix3::identity(), centre: Vector3::zeros() }; MAX_CANDIDATES],
             len: 0,
         }
     }
 
     fn push(&mut self, c: PoseCandidate) {
-        let duplicate = self
-            .as_slice()
-            .iter()
-            .any(|o| (o.centre - c.centre).norm() < 1e-9);
+        let duplicate = self.as_slice().iter().any(|o| (o.centre - c.centre).norm() < 1e-9);
         if !duplicate && self.len < MAX_CANDIDATES {
             self.items[self.len] = c;
             self.len += 1;
@@ -110,11 +104,7 @@ fn real_cubic_roots(c3: f64, c2: f64, c1: f64, c0: f64) -> ([f64; 3], usize) {
 }
 
 /// Directions `w` (up to scale) with wᵀ Q w = 0 inside span{e1, e2}, for symmetric Q.
-fn null_directions_in_plane(
-    q: &Matrix3<f64>,
-    e1: &Vector3<f64>,
-    e2: &Vector3<f64>,
-) -> ([Vector3<f64>; 2], usize) {
+fn null_directions_in_plane(q: &Matrix3<f64>, e1: &Vector3<f64>, e2: &Vector3<f64>) -> ([Vector3<f64>; 2], usize) {
     let q11 = e1.dot(&(q * e1));
     let q12 = e1.dot(&(q * e2));
     let q22 = e2.dot(&(q * e2));
@@ -144,20 +134,14 @@ fn null_vector(m: &Matrix3<f64>) -> Option<Vector3<f64>> {
     let r1 = m.row(1).transpose();
     let r2 = m.row(2).transpose();
     let c = [r0.cross(&r1), r0.cross(&r2), r1.cross(&r2)];
-    let best = c
-        .iter()
-        .max_by(|a, b| a.norm_squared().total_cmp(&b.norm_squared()))?;
+    let best = c.iter().max_by(|a, b| a.norm_squared().total_cmp(&b.norm_squared()))?;
     let n = best.norm();
     (n > 0.0 && n.is_finite()).then(|| best / n)
 }
 
 /// Any unit vector orthogonal to `n`.
 fn orthogonal_unit(n: &Vector3<f64>) -> Vector3<f64> {
-    let helper = if n.x.abs() < 0.9 {
-        Vector3::x()
-    } else {
-        Vector3::y()
-    };
+    let helper = if n.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
     n.cross(&helper).normalize()
 }
 
@@ -243,11 +227,7 @@ mod tests {
     use super::*;
     use crate::estimate::geometry::Led;
 
-    fn bearings_from(
-        rotation: &Matrix3<f64>,
-        centre: &Vector3<f64>,
-        world: &[Vector3<f64>; 3],
-    ) -> [Vector3<f64>; 3] {
+    fn bearings_from(rotation: &Matrix3<f64>, centre: &Vector3<f64>, world: &[Vector3<f64>; 3]) -> [Vector3<f64>; 3] {
         world.map(|p| (rotation * (p - centre)).normalize())
     }
 
@@ -258,9 +238,7 @@ mod tests {
         assert_eq!(n, 3);
         let mut r = r;
         r.sort_by(f64::total_cmp);
-        assert!(
-            (r[0] + 3.0).abs() < 1e-12 && (r[1] - 1.0).abs() < 1e-12 && (r[2] - 2.0).abs() < 1e-12
-        );
+        assert!((r[0] + 3.0).abs() < 1e-12 && (r[1] - 1.0).abs() < 1e-12 && (r[2] - 2.0).abs() < 1e-12);
         let (r, n) = real_cubic_roots(1.0, 0.0, 0.0, -8.0);
         assert_eq!(n, 1);
         assert!((r[0] - 2.0).abs() < 1e-12);
@@ -268,11 +246,7 @@ mod tests {
 
     #[test]
     fn recovers_a_known_pose_among_the_candidates() {
-        let world = [
-            Led::L.position_m(),
-            Led::R.position_m(),
-            Led::F.position_m(),
-        ];
+        let world = [Led::L.position_m(), Led::R.position_m(), Led::F.position_m()];
         let rotation = nalgebra::Rotation3::from_euler_angles(1.9, 0.1, -1.4).into_inner();
         let centre = Vector3::new(1.1, 0.3, 0.4);
         let b = bearings_from(&rotation, &centre, &world);

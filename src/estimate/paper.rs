@@ -75,11 +75,7 @@ fn circles_intersection(alpha: f64, beta: f64) -> Result<Vector2<f64>, PaperErro
 
 /// Position from eqs. (1)–(11). Returns P in metres in the pattern frame.
 pub fn position(angles: &ImageAngles) -> Result<Vector3<f64>, PaperError> {
-    let ImageAngles {
-        alpha_rad: alpha,
-        beta_rad: beta,
-        gamma_rad: gamma,
-    } = *angles;
+    let ImageAngles { alpha_rad: alpha, beta_rad: beta, gamma_rad: gamma } = *angles;
     let half_pi = std::f64::consts::FRAC_PI_2;
     if !(alpha > 0.0 && beta > 0.0 && alpha + beta < half_pi) {
         return Err(PaperError::AnglesOutOfRange);
@@ -152,11 +148,7 @@ pub fn confidence(p: &Vector3<f64>, id: &Identified, rho: f64) -> f64 {
     let r2 = (up.y.atan2(up.x) + std::f64::consts::FRAC_PI_2).to_degrees();
     let delta_r = (r1 - r2).abs();
     let r = 0.5 * (r1 + r2);
-    let c_r = if delta_r > 80.0 || !(-80.0..=80.0).contains(&r) {
-        0.0
-    } else {
-        (50.0 - delta_r).max(0.0)
-    };
+    let c_r = if delta_r > 80.0 || !(-80.0..=80.0).contains(&r) { 0.0 } else { (50.0 - delta_r).max(0.0) };
     c_d + c_r
 }
 
@@ -169,12 +161,7 @@ mod tests {
         let cam = CameraModel::default();
         let r = camera_from_body(0.0, 0.0) * body_from_pattern(yaw, 0.0, 0.0);
         let px = |l: Led| cam.project(&(r * (l.position_m() - centre))).unwrap();
-        Identified {
-            l: px(Led::L),
-            r: px(Led::R),
-            t: px(Led::T),
-            f: px(Led::F),
-        }
+        Identified { l: px(Led::L), r: px(Led::R), t: px(Led::T), f: px(Led::F) }
     }
 
     #[test]
@@ -211,12 +198,7 @@ mod tests {
 
     #[test]
     fn recovers_positions_across_the_operating_range_within_five_percent() {
-        for &(x, y, z) in &[
-            (1.2f64, 0.0f64, 0.25f64),
-            (0.8, 0.3, 0.2),
-            (1.5, -0.5, 0.4),
-            (0.5, 0.2, 0.1),
-        ] {
+        for &(x, y, z) in &[(1.2f64, 0.0f64, 0.25f64), (0.8, 0.3, 0.2), (1.5, -0.5, 0.4), (0.5, 0.2, 0.1)] {
             let c = Vector3::new(x, y, z);
             let yaw = y.atan2(x);
             let id = image_of(c, yaw);
@@ -233,13 +215,7 @@ mod tests {
     }
 
     fn yaw_of(p: &Vector3<f64>, id: &Identified) -> f64 {
-        yaw(
-            p,
-            id,
-            511.5,
-            crate::estimate::geometry::PAPER_RHO_RAD_PER_PX,
-            0.0,
-        )
+        yaw(p, id, 511.5, crate::estimate::geometry::PAPER_RHO_RAD_PER_PX, 0.0)
     }
 
     #[test]
@@ -253,17 +229,9 @@ mod tests {
 
     #[test]
     fn degenerate_angles_are_errors() {
-        let a = ImageAngles {
-            alpha_rad: 0.0,
-            beta_rad: 0.0,
-            gamma_rad: 0.0,
-        };
+        let a = ImageAngles { alpha_rad: 0.0, beta_rad: 0.0, gamma_rad: 0.0 };
         assert_eq!(position(&a), Err(PaperError::AnglesOutOfRange));
-        let a = ImageAngles {
-            alpha_rad: f64::NAN,
-            beta_rad: 0.1,
-            gamma_rad: 0.0,
-        };
+        let a = ImageAngles { alpha_rad: f64::NAN, beta_rad: 0.1, gamma_rad: 0.0 };
         assert_eq!(position(&a), Err(PaperError::AnglesOutOfRange));
     }
 }

@@ -92,10 +92,7 @@ fn normal_equations(p: &Problem, pose: &PoseCandidate) -> Option<(Matrix6<f64>, 
 fn apply(pose: &PoseCandidate, step: &Vector6<f64>) -> PoseCandidate {
     let dc = step.fixed_rows::<3>(0).into_owned();
     let dr = step.fixed_rows::<3>(3).into_owned();
-    PoseCandidate {
-        rotation: Rotation3::from_scaled_axis(dr).into_inner() * pose.rotation,
-        centre: pose.centre + dc,
-    }
+    PoseCandidate { rotation: Rotation3::from_scaled_axis(dr).into_inner() * pose.rotation, centre: pose.centre + dc }
 }
 
 /// Refines `start` with damped Gauss–Newton; `None` if the problem is degenerate.
@@ -141,11 +138,7 @@ pub fn refine(p: &Problem, start: PoseCandidate, max_iterations: usize) -> Optio
 
 fn finish(pose: PoseCandidate, chi2: f64, h: Matrix6<f64>) -> Option<Refined> {
     let covariance = h.cholesky()?.inverse();
-    Some(Refined {
-        pose,
-        chi2,
-        covariance,
-    })
+    Some(Refined { pose, chi2, covariance })
 }
 
 /// Fisher information of the four-point problem at the true pose (for the Cramér–Rao
@@ -172,23 +165,13 @@ mod tests {
                 Vector2::new(pc.x / pc.z, pc.y / pc.z)
             })
             .collect();
-        let problem = Problem {
-            world: &world,
-            image: &image,
-            sigma_norm: 1e-3,
-            down_prior: None,
-        };
+        let problem = Problem { world: &world, image: &image, sigma_norm: 1e-3, down_prior: None };
         let start = PoseCandidate {
-            rotation: Rotation3::from_scaled_axis(Vector3::new(0.02, -0.01, 0.03)).into_inner()
-                * rotation,
+            rotation: Rotation3::from_scaled_axis(Vector3::new(0.02, -0.01, 0.03)).into_inner() * rotation,
             centre: centre + Vector3::new(0.05, -0.03, 0.02),
         };
         let r = refine(&problem, start, 20).unwrap();
-        assert!(
-            (r.pose.centre - truth.centre).norm() < 1e-8,
-            "{:?}",
-            r.pose.centre
-        );
+        assert!((r.pose.centre - truth.centre).norm() < 1e-8, "{:?}", r.pose.centre);
         assert!(r.chi2 < 1e-10);
     }
 }

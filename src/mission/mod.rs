@@ -50,12 +50,7 @@ impl State {
     pub fn airborne(self) -> bool {
         matches!(
             self,
-            State::Start
-                | State::Departure
-                | State::Tracking
-                | State::Approach
-                | State::Landing
-                | State::Lost
+            State::Start | State::Departure | State::Tracking | State::Approach | State::Landing | State::Lost
         )
     }
 }
@@ -170,11 +165,7 @@ impl MissionConfig {
     }
 
     pub fn tracking_position(&self) -> Vector3<f64> {
-        Vector3::new(
-            self.tracking_x_m,
-            0.0,
-            self.landed_camera_z_m() + self.takeoff_height_m,
-        )
+        Vector3::new(self.tracking_x_m, 0.0, self.landed_camera_z_m() + self.takeoff_height_m)
     }
 
     pub fn approach_waypoint(&self) -> Vector3<f64> {
@@ -197,16 +188,10 @@ impl MissionConfig {
             }
         }
         if self.tracking_x_m > 2.5 {
-            return Err(format!(
-                "mission.tracking_x_m = {} is beyond the camera's 2.5 m range",
-                self.tracking_x_m
-            ));
+            return Err(format!("mission.tracking_x_m = {} is beyond the camera's 2.5 m range", self.tracking_x_m));
         }
         if self.tracking_x_m <= self.landing_x_m {
-            return Err(
-                "mission.tracking_x_m must be farther from the pattern than mission.landing_x_m"
-                    .into(),
-            );
+            return Err("mission.tracking_x_m must be farther from the pattern than mission.landing_x_m".into());
         }
         Ok(())
     }
@@ -221,11 +206,9 @@ pub enum Flight {
     StartMotors,
     /// Run the motor stop gesture.
     StopMotors,
-    /// Position control on the setpoint; thrust scaled by `thrust_scale` (1 = normal).
-    Position {
-        setpoint: Vector3<f64>,
-        thrust_scale: f64,
-    },
+    /// Position control on the setpoint moving at `velocity`; thrust scaled by
+    /// `thrust_scale` (1 = normal).
+    Position { setpoint: Vector3<f64>, velocity: Vector3<f64>, thrust_scale: f64 },
     /// No position information: level attitude, hover thrust plus `thrust_offset`.
     Level { thrust_offset: f64 },
     /// Hand control back to the RC pilot and keep out of the way.
@@ -318,34 +301,27 @@ impl Mission {
     }
 
     fn go(&mut self, to: State, now_s: f64, reason: impl Into<String>) -> Option<Transition> {
-        let t = Transition {
-            at_s: now_s,
-            from: self.state,
-            to,
-            reason: reason.into(),
-        };
+        let t = Transition { at_s: now_s, from: self.state, to, reason: reason.into() };
         self.state = to;
         self.entered_s = now_s;
         self.reached_since = None;
         Some(t)
     }
 
+    /// The ramp's setpoint and velocity at `now_s`, or `goal` at rest without a ramp.
+    fn ramp_step(&mut self, now_s: f64, goal: Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+        match self.ramp.as_mut() {
+            Some(r) => (r.step(now_s), r.velocity()),
+            None => (goal, Vector3::zeros()),
+        }
+    }
+
     fn start_ramp(&mut self, from: Vector3<f64>, to: Vector3<f64>) {
-        self.ramp = Some(crate::control::ramp::SetpointRamp::new(
-            from,
-            to,
-            self.cfg.ramp_speed_mps,
-        ));
+        self.ramp = Some(crate::control::ramp::SetpointRamp::new(from, to, self.cfg.ramp_speed_mps));
     }
 
     /// True once `pos` has stayed within tolerance of `goal` for `dwell_s`.
-    fn settled(
-        &mut self,
-        pos: Option<Vector3<f64>>,
-        goal: Vector3<f64>,
-        dwell_s: f64,
-        now_s: f64,
-    ) -> bool {
+    fn settled(&mut self, pos: Option<Vector3<f64>>, goal: Vector3<f64>, dwell_s: f64, now_s: f64) -> bool {
         match pos {
             Some(p) if (p - goal).norm() <= self.cfg.reached_tolerance_m => {
                 let since = *self.reached_since.get_or_insert(now_s);
@@ -382,25 +358,16 @@ impl Mission {
             }
             (Command::Takeoff, State::Start | State::Departure | State::Tracking) => (None, None), // idempotent
             (Command::Takeoff, _) => (None, Some((cmd, "not on the deck"))),
-            (Command::Approach, State::Tracking) => {
-                (self.begin_approach(inp, "approach commanded"), None)
-            }
+            (Command::Approach, State::Tracking) => (self.begin_approach(inp, "approach commanded"), None),
             (Command::Approach, State::Approach | State::Landing) => (None, None),
             (Command::Approach, _) => (None, Some((cmd, "approach starts from tracking only"))),
-            (Command::Abort, State::Departure | State::Approach) => {
-                (self.begin_tracking(inp, "abort commanded"), None)
-            }
+            (Command::Abort, State::Departure | State::Approach) => (self.begin_tracking(inp, "abort commanded"), None),
             (Command::Abort, State::Landing) => {
-                let high = inp
-                    .position_m
-                    .is_some_and(|p| self.cfg.skid_height_m(p.z) > self.cfg.blind_landing_below_m);
+                let high = inp.position_m.is_some_and(|p| self.cfg.skid_height_m(p.z) > self.cfg.blind_landing_below_m);
                 if high {
                     (self.begin_tracking(inp, "abort commanded"), None)
                 } else {
-                    (
-                        None,
-                        Some((cmd, "below the landing cut-off: landing continues")),
-                    )
+                    (None, Some((cmd, "below the landing cut-off: landing continues")))
                 }
             }
             (Command::Abort, State::Tracking) => (None, None),
@@ -432,25 +399,15 @@ impl Mission {
         let mut refused = None;
 
         // The pilot's switch overrides everything.
-        if !inp.serial_switch_on
-            && self.state != State::Manual
-            && (self.state.airborne() || inp.flying)
-        {
-            transition = self.go(
-                State::Manual,
-                now,
-                "RC serial switch turned off: pilot has control",
-            );
+        if !inp.serial_switch_on && self.state != State::Manual && (self.state.airborne() || inp.flying) {
+            transition = self.go(State::Manual, now, "RC serial switch turned off: pilot has control");
         }
         if self.state == State::Manual && inp.serial_switch_on && !inp.flying {
             transition = self.go(State::Idle, now, "serial switch on with motors off");
         }
 
         let command = inp.command.or_else(|| {
-            (self.auto_takeoff_pending
-                && self.state == State::Idle
-                && inp.position_m.is_some()
-                && inp.serial_switch_on)
+            (self.auto_takeoff_pending && self.state == State::Idle && inp.position_m.is_some() && inp.serial_switch_on)
                 .then(|| {
                     self.auto_takeoff_pending = false;
                     Command::Takeoff
@@ -466,25 +423,12 @@ impl Mission {
             if !inp.flying {
                 self.stopping = false;
                 if self.state != State::Idle && self.state != State::Landed {
-                    let reason = if self.state == State::Landing {
-                        "motors off on the deck"
-                    } else {
-                        "disarmed"
-                    };
-                    let to = if self.state == State::Landing {
-                        State::Landed
-                    } else {
-                        State::Idle
-                    };
+                    let reason = if self.state == State::Landing { "motors off on the deck" } else { "disarmed" };
+                    let to = if self.state == State::Landing { State::Landed } else { State::Idle };
                     transition = self.go(to, now, reason);
                 }
             } else {
-                return MissionOutput {
-                    state: self.state,
-                    flight: Flight::StopMotors,
-                    transition,
-                    refused,
-                };
+                return MissionOutput { state: self.state, flight: Flight::StopMotors, transition, refused };
             }
         }
 
@@ -493,21 +437,14 @@ impl Mission {
         let cfg = self.cfg;
 
         // Pattern loss in flight (landing below the cut-off continues blind).
-        let blind_ok = self.state == State::Landing
-            && self.cfg.skid_height_m(self.hold.z) < cfg.blind_landing_below_m;
-        if matches!(
-            self.state,
-            State::Departure | State::Tracking | State::Approach | State::Landing
-        ) && lost_for > cfg.lost_coast_s
+        let blind_ok = self.state == State::Landing && self.cfg.skid_height_m(self.hold.z) < cfg.blind_landing_below_m;
+        if matches!(self.state, State::Departure | State::Tracking | State::Approach | State::Landing)
+            && lost_for > cfg.lost_coast_s
             && !blind_ok
         {
             self.lost_from = self.state;
             self.lost_since_s = self.last_seen_s.unwrap_or(now);
-            transition = self.go(
-                State::Lost,
-                now,
-                format!("pattern lost for {lost_for:.1} s"),
-            );
+            transition = self.go(State::Lost, now, format!("pattern lost for {lost_for:.1} s"));
         }
 
         let flight = match self.state {
@@ -538,9 +475,8 @@ impl Mission {
                     if self.ramp.is_none() {
                         self.start_ramp(self.hold, lift);
                     }
-                    let sp = self.ramp.as_mut().map(|r| r.step(now)).unwrap_or(lift);
-                    let lifted =
-                        seen.is_some_and(|p| cfg.skid_height_m(p.z) > 0.5 * cfg.takeoff_height_m);
+                    let (sp, vel) = self.ramp_step(now, lift);
+                    let lifted = seen.is_some_and(|p| cfg.skid_height_m(p.z) > 0.5 * cfg.takeoff_height_m);
                     if lifted {
                         let from = seen.unwrap_or(sp);
                         self.start_ramp(from, cfg.tracking_position());
@@ -549,78 +485,47 @@ impl Mission {
                         self.stopping = true;
                         self.ramp = None;
                         transition = self.go(State::Idle, now, "no lift-off: stopping motors");
-                        return MissionOutput {
-                            state: self.state,
-                            flight: Flight::StopMotors,
-                            transition,
-                            refused,
-                        };
+                        return MissionOutput { state: self.state, flight: Flight::StopMotors, transition, refused };
                     }
-                    Flight::Position {
-                        setpoint: sp,
-                        thrust_scale: 1.0,
-                    }
+                    Flight::Position { setpoint: sp, velocity: vel, thrust_scale: 1.0 }
                 }
             }
             State::Departure => {
-                let sp = self
-                    .ramp
-                    .as_mut()
-                    .map(|r| r.step(now))
-                    .unwrap_or(cfg.tracking_position());
+                let (sp, vel) = self.ramp_step(now, cfg.tracking_position());
                 if self.ramp.as_ref().is_some_and(|r| r.reached())
                     && self.settled(seen, cfg.tracking_position(), 0.5, now)
                 {
                     transition = self.go(State::Tracking, now, "tracking position reached");
                 }
                 self.hold = sp;
-                Flight::Position {
-                    setpoint: sp,
-                    thrust_scale: 1.0,
-                }
+                Flight::Position { setpoint: sp, velocity: vel, thrust_scale: 1.0 }
             }
             State::Tracking => {
-                let sp = self
-                    .ramp
-                    .as_mut()
-                    .map(|r| r.step(now))
-                    .unwrap_or(cfg.tracking_position());
+                let (sp, vel) = self.ramp_step(now, cfg.tracking_position());
                 self.hold = sp;
-                if cfg.auto_approach_s >= 0.0
-                    && now - self.entered_s >= cfg.auto_approach_s
-                    && transition.is_none()
-                {
+                if cfg.auto_approach_s >= 0.0 && now - self.entered_s >= cfg.auto_approach_s && transition.is_none() {
                     transition = self.begin_approach(inp, "automatic approach");
                 }
-                Flight::Position {
-                    setpoint: sp,
-                    thrust_scale: 1.0,
-                }
+                Flight::Position { setpoint: sp, velocity: vel, thrust_scale: 1.0 }
             }
             State::Approach => {
                 let w = cfg.approach_waypoint();
-                let sp = self.ramp.as_mut().map(|r| r.step(now)).unwrap_or(w);
+                let (sp, vel) = self.ramp_step(now, w);
                 self.hold = sp;
-                if self.ramp.as_ref().is_some_and(|r| r.reached())
-                    && self.settled(seen, w, 0.3, now)
-                {
+                if self.ramp.as_ref().is_some_and(|r| r.reached()) && self.settled(seen, w, 0.3, now) {
                     self.landing_z = w.z;
                     self.thrust_scale = 1.0;
                     self.cut_started_s = None;
                     transition = self.go(State::Landing, now, "waypoint W reached");
                 }
-                Flight::Position {
-                    setpoint: sp,
-                    thrust_scale: 1.0,
-                }
+                Flight::Position { setpoint: sp, velocity: vel, thrust_scale: 1.0 }
             }
             State::Landing => {
                 let pad = cfg.landing_position();
                 self.landing_z = (self.landing_z - cfg.landing_descent_mps * dt).max(pad.z - 0.10);
                 let z_now = seen.map_or(self.hold.z, |p| p.z);
                 self.hold = Vector3::new(pad.x, pad.y, z_now);
-                if cfg.skid_height_m(z_now) < cfg.thrust_cut_below_m && self.cut_started_s.is_none()
-                {
+                if cfg.skid_height_m(z_now) < cfg.thrust_cut_below_m && self.cut_started_s.is_none() {
                     self.cut_started_s = Some(now);
                 }
                 if let Some(t0) = self.cut_started_s {
@@ -629,26 +534,19 @@ impl Mission {
                 }
                 if self.thrust_scale <= 0.4 {
                     self.stopping = true;
-                    return MissionOutput {
-                        state: self.state,
-                        flight: Flight::StopMotors,
-                        transition,
-                        refused,
-                    };
+                    return MissionOutput { state: self.state, flight: Flight::StopMotors, transition, refused };
                 }
+                let descending = self.landing_z > pad.z - 0.10;
+                let vel = Vector3::new(0.0, 0.0, if descending { -cfg.landing_descent_mps } else { 0.0 });
                 Flight::Position {
                     setpoint: Vector3::new(pad.x, pad.y, self.landing_z),
+                    velocity: vel,
                     thrust_scale: self.thrust_scale,
                 }
             }
             State::Lost => self.lost(inp, &mut transition),
         };
-        MissionOutput {
-            state: self.state,
-            flight,
-            transition,
-            refused,
-        }
+        MissionOutput { state: self.state, flight, transition, refused }
     }
 
     fn lost(&mut self, inp: &MissionInput, transition: &mut Option<Transition>) -> Flight {
@@ -663,10 +561,7 @@ impl Mission {
                 }
                 _ => self.begin_tracking(inp, "pattern reacquired"),
             };
-            return Flight::Position {
-                setpoint: p,
-                thrust_scale: 1.0,
-            };
+            return Flight::Position { setpoint: p, velocity: Vector3::zeros(), thrust_scale: 1.0 };
         }
         let lost_for = now - self.lost_since_s;
         if lost_for > cfg.lost_motors_off_s {
@@ -676,22 +571,16 @@ impl Mission {
         let in_state = now - self.entered_s;
         match cfg.lost_strictness {
             LostStrictness::HoldAndReacquire => Flight::Level { thrust_offset: 0.0 },
-            LostStrictness::Sink => Flight::Level {
-                thrust_offset: -150.0,
-            },
+            LostStrictness::Sink => Flight::Level { thrust_offset: -150.0 },
             LostStrictness::ClimbAndRetry => {
                 // Climb for 1.5 s per retry, then hold; out of retries: sink.
                 if self.retries < cfg.max_retries {
                     if in_state > 1.5 * (self.retries + 1) as f64 {
                         self.retries += 1;
                     }
-                    Flight::Level {
-                        thrust_offset: 120.0,
-                    }
+                    Flight::Level { thrust_offset: 120.0 }
                 } else {
-                    Flight::Level {
-                        thrust_offset: -150.0,
-                    }
+                    Flight::Level { thrust_offset: -150.0 }
                 }
             }
         }
@@ -703,20 +592,11 @@ mod tests {
     use super::*;
 
     fn input(now: f64, pos: Option<Vector3<f64>>, flying: bool) -> MissionInput {
-        MissionInput {
-            now_s: now,
-            position_m: pos,
-            flying,
-            serial_switch_on: true,
-            command: None,
-        }
+        MissionInput { now_s: now, position_m: pos, flying, serial_switch_on: true, command: None }
     }
 
     fn cfg() -> MissionConfig {
-        MissionConfig {
-            auto_takeoff: true,
-            ..MissionConfig::default()
-        }
+        MissionConfig { auto_takeoff: true, ..MissionConfig::default() }
     }
 
     #[test]
@@ -742,10 +622,7 @@ mod tests {
         let mut i = input(0.0, Some(Vector3::new(0.6, 0.0, -0.02)), false);
         i.serial_switch_on = false;
         i.command = Some(Command::Takeoff);
-        assert_eq!(
-            m.step(&i).refused.map(|r| r.1),
-            Some("serial switch on the RC is off")
-        );
+        assert_eq!(m.step(&i).refused.map(|r| r.1), Some("serial switch on the RC is off"));
     }
 
     fn fly_to_tracking(m: &mut Mission) -> f64 {
@@ -786,15 +663,7 @@ mod tests {
             }
             assert!(t < 60.0, "stuck in {}", m.state());
         }
-        assert_eq!(
-            states,
-            vec![
-                State::Tracking,
-                State::Approach,
-                State::Landing,
-                State::Landed
-            ]
-        );
+        assert_eq!(states, vec![State::Tracking, State::Approach, State::Landing, State::Landed]);
     }
 
     #[test]
@@ -813,59 +682,32 @@ mod tests {
 
     #[test]
     fn lost_for_long_stops_the_motors() {
-        let mut m = Mission::new(MissionConfig {
-            lost_strictness: LostStrictness::Sink,
-            ..cfg()
-        });
+        let mut m = Mission::new(MissionConfig { lost_strictness: LostStrictness::Sink, ..cfg() });
         let t0 = fly_to_tracking(&mut m);
         m.step(&input(t0 + 1.0, None, true));
-        assert_eq!(
-            m.step(&input(t0 + 2.0, None, true)).flight,
-            Flight::Level {
-                thrust_offset: -150.0
-            }
-        );
-        assert_eq!(
-            m.step(&input(t0 + 20.0, None, true)).flight,
-            Flight::StopMotors
-        );
+        assert_eq!(m.step(&input(t0 + 2.0, None, true)).flight, Flight::Level { thrust_offset: -150.0 });
+        assert_eq!(m.step(&input(t0 + 20.0, None, true)).flight, Flight::StopMotors);
         let out = m.step(&input(t0 + 20.5, None, false));
         assert_eq!(out.state, State::Idle);
     }
 
     #[test]
     fn climb_and_retry_is_bounded() {
-        let mut m = Mission::new(MissionConfig {
-            lost_strictness: LostStrictness::ClimbAndRetry,
-            max_retries: 2,
-            ..cfg()
-        });
+        let mut m =
+            Mission::new(MissionConfig { lost_strictness: LostStrictness::ClimbAndRetry, max_retries: 2, ..cfg() });
         let t0 = fly_to_tracking(&mut m);
         m.step(&input(t0 + 1.0, None, true));
-        assert_eq!(
-            m.step(&input(t0 + 1.1, None, true)).flight,
-            Flight::Level {
-                thrust_offset: 120.0
-            }
-        );
+        assert_eq!(m.step(&input(t0 + 1.1, None, true)).flight, Flight::Level { thrust_offset: 120.0 });
         let mut last = None;
         for i in 0..50 {
             last = Some(m.step(&input(t0 + 1.2 + i as f64 * 0.1, None, true)).flight);
         }
-        assert_eq!(
-            last,
-            Some(Flight::Level {
-                thrust_offset: -150.0
-            })
-        );
+        assert_eq!(last, Some(Flight::Level { thrust_offset: -150.0 }));
     }
 
     #[test]
     fn abort_returns_to_tracking_and_disarm_stops_motors() {
-        let mut m = Mission::new(MissionConfig {
-            auto_approach_s: -1.0,
-            ..cfg()
-        });
+        let mut m = Mission::new(MissionConfig { auto_approach_s: -1.0, ..cfg() });
         let t0 = fly_to_tracking(&mut m);
         let p = Some(m.config().tracking_position());
         let mut i = input(t0 + 1.0, p, true);
@@ -896,18 +738,8 @@ mod tests {
 
     #[test]
     fn validates_geometry() {
-        assert!(MissionConfig {
-            tracking_x_m: 3.0,
-            ..MissionConfig::default()
-        }
-        .validate()
-        .is_err());
-        assert!(MissionConfig {
-            ramp_speed_mps: 0.0,
-            ..MissionConfig::default()
-        }
-        .validate()
-        .is_err());
+        assert!(MissionConfig { tracking_x_m: 3.0, ..MissionConfig::default() }.validate().is_err());
+        assert!(MissionConfig { ramp_speed_mps: 0.0, ..MissionConfig::default() }.validate().is_err());
         assert!(MissionConfig::default().validate().is_ok());
     }
 }

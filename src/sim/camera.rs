@@ -56,10 +56,7 @@ pub struct IrSensor {
 
 impl IrSensor {
     pub fn new(params: IrSensorParams) -> Self {
-        IrSensor {
-            params,
-            slots: [None; 4],
-        }
+        IrSensor { params, slots: [None; 4] }
     }
 
     /// True when an LED at `led` is bright enough for a camera at `cam` (pattern frame).
@@ -72,26 +69,19 @@ impl IrSensor {
         let cos_off = (d.dot(&LED_AXIS) / dist).max(0.0);
         let m = self.params.emission_exponent;
         // Irradiance ∝ cosᵐθ / d²; the threshold is set by the cone at the maximum range.
-        let threshold = self.params.cone_half_angle_deg.to_radians().cos().powf(m)
-            * (dist / self.params.max_range_m).powi(2);
+        let threshold =
+            self.params.cone_half_angle_deg.to_radians().cos().powf(m) * (dist / self.params.max_range_m).powi(2);
         cos_off.powf(m) >= threshold
     }
 
     /// Exact (noise-free) image positions of the LEDs, `None` where not visible.
-    pub fn ideal_image(
-        &self,
-        camera_from_pattern: &Matrix3<f64>,
-        cam_pos: &Vector3<f64>,
-    ) -> [Option<Vector2<f64>>; 4] {
+    pub fn ideal_image(&self, camera_from_pattern: &Matrix3<f64>, cam_pos: &Vector3<f64>) -> [Option<Vector2<f64>>; 4] {
         Led::ALL.map(|l| {
             let p = l.position_m();
             if !self.visible(&p, cam_pos) {
                 return None;
             }
-            let px = self
-                .params
-                .camera
-                .project(&(camera_from_pattern * (p - cam_pos)))?;
+            let px = self.params.camera.project(&(camera_from_pattern * (p - cam_pos)))?;
             let inside = (0.0..=(IMAGE_WIDTH_PX - 1) as f64).contains(&px.x)
                 && (0.0..=(IMAGE_HEIGHT_PX - 1) as f64).contains(&px.y);
             inside.then_some(px)
@@ -185,23 +175,14 @@ mod tests {
         let c = Vector3::new(1.2, 0.1, 0.25);
         assert_eq!(s.ideal_image(&facing(c), &c).iter().flatten().count(), 4);
         let far = Vector3::new(2.6, 0.0, 0.2);
-        assert_eq!(
-            s.ideal_image(&facing(far), &far).iter().flatten().count(),
-            0
-        );
+        assert_eq!(s.ideal_image(&facing(far), &far).iter().flatten().count(), 0);
         let side = Vector3::new(0.5, 1.5, 0.2); // ~72° off the LED axis
-        assert_eq!(
-            s.ideal_image(&facing(side), &side).iter().flatten().count(),
-            0
-        );
+        assert_eq!(s.ideal_image(&facing(side), &side).iter().flatten().count(), 0);
     }
 
     #[test]
     fn slots_stay_with_their_sources() {
-        let mut s = IrSensor::new(IrSensorParams {
-            pixel_noise_px: 0.0,
-            ..IrSensorParams::default()
-        });
+        let mut s = IrSensor::new(IrSensorParams { pixel_noise_px: 0.0, ..IrSensorParams::default() });
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let c = Vector3::new(1.2, 0.0, 0.25);
         let a = s.render(&facing(c), &c, &mut rng);
@@ -212,10 +193,7 @@ mod tests {
 
     #[test]
     fn reflections_replace_a_blob_far_from_the_leds() {
-        let mut s = IrSensor::new(IrSensorParams {
-            spurious_blob_rate: 1.0,
-            ..IrSensorParams::default()
-        });
+        let mut s = IrSensor::new(IrSensorParams { spurious_blob_rate: 1.0, ..IrSensorParams::default() });
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
         let c = Vector3::new(1.2, 0.0, 0.25);
         let ideal = s.ideal_image(&facing(c), &c);

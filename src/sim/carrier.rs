@@ -75,30 +75,16 @@ impl Carrier {
     /// tracking rate.
     fn targets(&self, fast: bool) -> (f64, f64) {
         let s = &self.scenario;
-        let sign = if s.direction == Direction::Cw {
-            -1.0
-        } else {
-            1.0
-        };
+        let sign = if s.direction == Direction::Cw { -1.0 } else { 1.0 };
         match s.motion {
             Motion::Static => (0.0, 0.0),
             Motion::Straight => (s.speed_mps, 0.0),
             Motion::Circle => (s.speed_mps, sign * s.speed_mps / (0.5 * s.diameter_m)),
-            Motion::Rotate => (
-                0.0,
-                sign * if fast { s.rate_dps } else { s.rate_slow_dps }.to_radians(),
-            ),
+            Motion::Rotate => (0.0, sign * if fast { s.rate_dps } else { s.rate_slow_dps }.to_radians()),
             Motion::FigureEight => {
                 let period = std::f64::consts::PI * s.diameter_m / s.speed_mps.max(1e-6);
-                let lobe = if ((self.elapsed_s / period) as u64) % 2 == 0 {
-                    1.0
-                } else {
-                    -1.0
-                };
-                (
-                    s.speed_mps,
-                    sign * lobe * s.speed_mps / (0.5 * s.diameter_m),
-                )
+                let lobe = if ((self.elapsed_s / period) as u64) % 2 == 0 { 1.0 } else { -1.0 };
+                (s.speed_mps, sign * lobe * s.speed_mps / (0.5 * s.diameter_m))
             }
         }
     }
@@ -137,11 +123,7 @@ impl Carrier {
     pub fn world_to_pattern(&self, w: &Vector3<f64>) -> Vector3<f64> {
         let (s, c) = self.pattern_heading_rad().sin_cos();
         let d = Vector2::new(w.x, w.y) - self.axis_w;
-        Vector3::new(
-            c * d.x + s * d.y + self.axis_offset(),
-            -s * d.x + c * d.y,
-            w.z - self.pattern_height_m(),
-        )
+        Vector3::new(c * d.x + s * d.y + self.axis_offset(), -s * d.x + c * d.y, w.z - self.pattern_height_m())
     }
 
     /// World velocity of a pattern-frame point fixed to the carrier.
@@ -155,8 +137,8 @@ impl Carrier {
 
     /// Surface height (pattern z) under a pattern-frame xy point: deck or ground.
     pub fn surface_z(&self, p_xy: Vector2<f64>) -> f64 {
-        let on_deck = (0.0..=self.params.deck_length_m).contains(&p_xy.x)
-            && p_xy.y.abs() <= 0.5 * self.params.deck_width_m;
+        let on_deck =
+            (0.0..=self.params.deck_length_m).contains(&p_xy.x) && p_xy.y.abs() <= 0.5 * self.params.deck_width_m;
         if on_deck {
             -self.params.pattern_height_above_deck_m
         } else {
@@ -192,15 +174,9 @@ mod tests {
             c.step(0.001, true);
         }
         assert!((c.speed_mps - 0.4).abs() < 1e-9);
-        assert!(
-            (c.turn_rate_rps + 0.4 / 1.25).abs() < 1e-9,
-            "cw turns right"
-        );
+        assert!((c.turn_rate_rps + 0.4 / 1.25).abs() < 1e-9, "cw turns right");
         let v = c.velocity_of(&Vector3::new(0.3, 0.0, 0.0));
-        assert!(
-            (v.norm() - 0.4).abs() < 1e-9,
-            "the axis moves at the driving speed"
-        );
+        assert!((v.norm() - 0.4).abs() < 1e-9, "the axis moves at the driving speed");
     }
 
     #[test]

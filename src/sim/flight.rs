@@ -33,10 +33,7 @@ pub struct FlightOptions {
 
 impl Default for FlightOptions {
     fn default() -> Self {
-        FlightOptions {
-            max_time_s: 120.0,
-            record: false,
-        }
+        FlightOptions { max_time_s: 120.0, record: false }
     }
 }
 
@@ -85,37 +82,15 @@ fn phase_index(s: State) -> Option<usize> {
 }
 
 /// Flies one mission and judges it.
-pub fn run_flight(
-    scenario: &Scenario,
-    stack_cfg: &StackConfig,
-    seed: u64,
-    opts: FlightOptions,
-) -> FlightResult {
+pub fn run_flight(scenario: &Scenario, stack_cfg: &StackConfig, seed: u64, opts: FlightOptions) -> FlightResult {
     let mut mission_cfg = stack_cfg.mission;
     mission_cfg.auto_takeoff = true;
-    let cfg = StackConfig {
-        mission: mission_cfg,
-        ..*stack_cfg
-    };
-    let (mut world, devices) = World::new(
-        scenario,
-        WorldParams::default(),
-        cfg.estimator.camera,
-        cfg.mission,
-        seed,
-    );
-    let mut camera = PixArt::new(
-        devices.pixart.clone(),
-        NoDelay,
-        Sensitivity::WiiLevel(3),
-        AxisFlips::default(),
-    )
-    .with_write_delay_ms(0);
+    let cfg = StackConfig { mission: mission_cfg, ..*stack_cfg };
+    let (mut world, devices) = World::new(scenario, WorldParams::default(), cfg.estimator.camera, cfg.mission, seed);
+    let mut camera = PixArt::new(devices.pixart.clone(), NoDelay, Sensitivity::WiiLevel(3), AxisFlips::default())
+        .with_write_delay_ms(0);
     let cal = ServoCalibration::default();
-    let safe = (
-        cfg.pan_tilt.safe_pan_deg.to_radians(),
-        cfg.pan_tilt.safe_tilt_deg.to_radians(),
-    );
+    let safe = (cfg.pan_tilt.safe_pan_deg.to_radians(), cfg.pan_tilt.safe_tilt_deg.to_radians());
     let mut servos = ServoPanTilt::new(
         (devices.servos.output(0), cal),
         (devices.servos.output(1), cal),
@@ -190,9 +165,7 @@ pub fn run_flight(
 
         if tick % poll_every == 0 {
             let measured = servos.measured(now).unwrap_or_default();
-            let attitude = telemetry
-                .attitude_rad()
-                .filter(|_| now - telemetry.imu_t_s <= ATTITUDE_FRESH_S);
+            let attitude = telemetry.attitude_rad().filter(|_| now - telemetry.imu_t_s <= ATTITUDE_FRESH_S);
             let frame = match camera.read_frame(now) {
                 Ok(f) => FrameInput {
                     t_sample_s: f.t_sample_s,
@@ -220,9 +193,7 @@ pub fn run_flight(
             let _ = servos.command(out.pan_tilt_rad.0, out.pan_tilt_rad.1, now);
             world.carrier_fast = out.state == State::Tracking;
             if let Some(t) = &out.transition {
-                result
-                    .transitions
-                    .push((t.at_s, t.from, t.to, t.reason.clone()));
+                result.transitions.push((t.at_s, t.from, t.to, t.reason.clone()));
             }
             let truth = world.truth();
             was_airborne |= out.state.airborne() && !world.on_deck();
@@ -235,12 +206,7 @@ pub fn run_flight(
                 if let Ok(est) = &out.estimate {
                     let shown = world.shown_truth;
                     let e = est.position_m - shown.position_m;
-                    result.estimation.0[i].add(
-                        e.x,
-                        e.y,
-                        e.z,
-                        wrap_angle(est.yaw_rad - shown.yaw_rad),
-                    );
+                    result.estimation.0[i].add(e.x, e.y, e.z, wrap_angle(est.yaw_rad - shown.yaw_rad));
                 }
             }
             if opts.record {
@@ -273,25 +239,13 @@ pub fn run_flight(
                 let c = world.contacts[contacts_seen];
                 contacts_seen += 1;
                 if !c.on_deck {
-                    fail(
-                        &mut result,
-                        out.state,
-                        "touched the ground beside the carrier".into(),
-                    );
+                    fail(&mut result, out.state, "touched the ground beside the carrier".into());
                 } else if out.state != State::Landing && out.state != State::Landed {
-                    fail(
-                        &mut result,
-                        out.state,
-                        format!("deck contact during {}", out.state),
-                    );
+                    fail(&mut result, out.state, format!("deck contact during {}", out.state));
                 } else if result.touchdown.is_none() {
                     result.touchdown = Some(c);
                     if c.vertical_speed_mps >= 0.5 {
-                        fail(
-                            &mut result,
-                            out.state,
-                            format!("hard touchdown at {:.2} m/s", c.vertical_speed_mps),
-                        );
+                        fail(&mut result, out.state, format!("hard touchdown at {:.2} m/s", c.vertical_speed_mps));
                     }
                     if c.tilt_rad > 25f64.to_radians() || c.horizontal_speed_mps > 0.6 {
                         fail(&mut result, out.state, "tipped over at touchdown".into());
@@ -309,28 +263,16 @@ pub fn run_flight(
                     }
                 }
             }
-            let motors_on = devices
-                .autopilot
-                .lock()
-                .unwrap_or_else(|e| e.into_inner())
-                .motors_on();
+            let motors_on = devices.autopilot.lock().unwrap_or_else(|e| e.into_inner()).motors_on();
             if out.state == State::Landed && !motors_on {
                 if !world.on_deck() {
-                    fail(
-                        &mut result,
-                        out.state,
-                        "motors off away from the deck".into(),
-                    );
+                    fail(&mut result, out.state, "motors off away from the deck".into());
                 }
                 result.success = result.failure.is_none() && result.touchdown.is_some();
                 break;
             }
             if was_airborne && out.state == State::Idle && !motors_on {
-                fail(
-                    &mut result,
-                    out.state,
-                    "mission ended without landing".into(),
-                );
+                fail(&mut result, out.state, "mission ended without landing".into());
                 break;
             }
             if result.failure.is_some() && !motors_on {
@@ -352,4 +294,33 @@ struct NoDelay;
 
 impl embedded_hal::delay::DelayNs for NoDelay {
     fn delay_ns(&mut self, _ns: u32) {}
+}
+
+/// Writes a flight's log rows as CSV.
+pub fn write_log(path: &std::path::Path, rows: &[LogRow]) -> std::io::Result<()> {
+    use std::io::Write;
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
+    writeln!(f, "t_s,state,true_x_m,true_y_m,true_z_m,true_yaw_rad,est_x_m,est_y_m,est_z_m,set_x_m,set_y_m,set_z_m,thrust,pan_rad,tilt_rad")?;
+    for r in rows {
+        writeln!(
+            f,
+            "{:.4},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{},{:.4},{:.4}",
+            r.t_s,
+            r.state,
+            r.true_x_m,
+            r.true_y_m,
+            r.true_z_m,
+            r.true_yaw_rad,
+            r.est_x_m,
+            r.est_y_m,
+            r.est_z_m,
+            r.set_x_m,
+            r.set_y_m,
+            r.set_z_m,
+            r.thrust,
+            r.pan_rad,
+            r.tilt_rad
+        )?;
+    }
+    f.flush()
 }

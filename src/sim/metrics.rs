@@ -15,12 +15,7 @@ pub struct ErrorAcc {
 impl ErrorAcc {
     /// Adds one sample: metres for x, y, z and radians for yaw (stored as cm and degrees).
     pub fn add(&mut self, dx_m: f64, dy_m: f64, dz_m: f64, dyaw_rad: f64) {
-        let v = [
-            dx_m * 100.0,
-            dy_m * 100.0,
-            dz_m * 100.0,
-            dyaw_rad.to_degrees(),
-        ];
+        let v = [dx_m * 100.0, dy_m * 100.0, dz_m * 100.0, dyaw_rad.to_degrees()];
         if v.iter().any(|x| !x.is_finite()) {
             return;
         }
@@ -44,20 +39,14 @@ impl ErrorAcc {
     pub fn stats(&self) -> PhaseStats {
         let n = self.n.max(1) as f64;
         let mean: [f64; 4] = std::array::from_fn(|i| self.sum[i] / n);
-        let std: [f64; 4] =
-            std::array::from_fn(|i| (self.sum_sq[i] / n - mean[i] * mean[i]).max(0.0).sqrt());
+        let std: [f64; 4] = std::array::from_fn(|i| (self.sum_sq[i] / n - mean[i] * mean[i]).max(0.0).sqrt());
         let c = |a: [f64; 4]| Channels {
             x_cm: round2(a[0]),
             y_cm: round2(a[1]),
             z_cm: round2(a[2]),
             yaw_deg: round2(a[3]),
         };
-        PhaseStats {
-            samples: self.n,
-            mean: c(mean),
-            std: c(std),
-            max_abs: c(self.max_abs),
-        }
+        PhaseStats { samples: self.n, mean: c(mean), std: c(std), max_abs: c(self.max_abs) }
     }
 }
 

@@ -4,6 +4,7 @@ pub mod camera;
 pub mod carrier;
 pub mod flight;
 pub mod metrics;
+pub mod montecarlo;
 pub mod quad;
 pub mod scenario;
 pub mod world;

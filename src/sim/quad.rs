@@ -72,19 +72,14 @@ pub struct BatteryParams {
 
 impl Default for BatteryParams {
     fn default() -> Self {
-        BatteryParams {
-            capacity_ah: 2.1,
-            resistance_ohm: 0.045,
-            hover_power_w: 75.0,
-            full_v: 12.6,
-        }
+        BatteryParams { capacity_ah: 2.1, resistance_ohm: 0.045, hover_power_w: 75.0, full_v: 12.6 }
     }
 }
 
 /// Resting voltage per cell over state of charge 100 %, 95 %, … 0 %.
 const OCV_PER_CELL: [f64; 21] = [
-    4.20, 4.15, 4.11, 4.08, 4.02, 3.98, 3.95, 3.91, 3.87, 3.85, 3.84, 3.82, 3.80, 3.79, 3.77, 3.75,
-    3.73, 3.71, 3.69, 3.61, 3.27,
+    4.20, 4.15, 4.11, 4.08, 4.02, 3.98, 3.95, 3.91, 3.87, 3.85, 3.84, 3.82, 3.80, 3.79, 3.77, 3.75, 3.73, 3.71, 3.69,
+    3.61, 3.27,
 ];
 
 pub fn open_circuit_volts(soc: f64) -> f64 {
@@ -166,25 +161,15 @@ impl Quad {
 
     /// Body (FRD) → world rotation.
     pub fn world_from_body(&self) -> Matrix3<f64> {
-        body_from_pattern(
-            self.heading_rad - std::f64::consts::PI,
-            self.roll_rad,
-            self.pitch_rad,
-        )
-        .transpose()
+        body_from_pattern(self.heading_rad - std::f64::consts::PI, self.roll_rad, self.pitch_rad).transpose()
     }
 
     /// Rotor positions in the world (a "+" layout).
     pub fn rotor_positions_w(&self, skid_to_rotor: f64) -> [Vector3<f64>; 4] {
         let r = self.world_from_body();
         let a = self.params.arm_m;
-        [
-            Vector3::new(a, 0.0, 0.0),
-            Vector3::new(-a, 0.0, 0.0),
-            Vector3::new(0.0, a, 0.0),
-            Vector3::new(0.0, -a, 0.0),
-        ]
-        .map(|b| self.position_w + r * b + Vector3::new(0.0, 0.0, skid_to_rotor))
+        [Vector3::new(a, 0.0, 0.0), Vector3::new(-a, 0.0, 0.0), Vector3::new(0.0, a, 0.0), Vector3::new(0.0, -a, 0.0)]
+            .map(|b| self.position_w + r * b + Vector3::new(0.0, 0.0, skid_to_rotor))
     }
 
     /// Advances the attitude loop, rotors and battery; returns the thrust vector (N) in
@@ -195,24 +180,14 @@ impl Quad {
         let pitch_sp = (s.pitch as f64 * p.mdeg_per_stick / 1000.0).to_radians();
         let yaw_rate_sp = (s.yaw as f64 * p.yaw_mdps_per_stick / 1000.0).to_radians();
         self.roll_rad += (p.roll_gain * roll_sp - self.roll_rad) * (dt / p.roll_tau_s).min(1.0);
-        self.pitch_rad +=
-            (p.pitch_gain * pitch_sp - self.pitch_rad) * (dt / p.pitch_tau_s).min(1.0);
+        self.pitch_rad += (p.pitch_gain * pitch_sp - self.pitch_rad) * (dt / p.pitch_tau_s).min(1.0);
         self.yaw_rate_rps += (yaw_rate_sp - self.yaw_rate_rps) * (dt / p.yaw_rate_tau_s).min(1.0);
         self.heading_rad += self.yaw_rate_rps * dt;
-        let cmd = if s.motors_on {
-            (s.thrust as f64 / 4095.0).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        let tau = if cmd > self.rotor_frac {
-            p.rotor_tau_up_s
-        } else {
-            p.rotor_tau_down_s
-        };
+        let cmd = if s.motors_on { (s.thrust as f64 / 4095.0).clamp(0.0, 1.0) } else { 0.0 };
+        let tau = if cmd > self.rotor_frac { p.rotor_tau_up_s } else { p.rotor_tau_down_s };
         self.rotor_frac += (cmd - self.rotor_frac) * (dt / tau).min(1.0);
         let volts_ratio = self.battery_v / self.battery.full_v;
-        self.thrust_n =
-            p.max_thrust_n * self.rotor_frac * self.rotor_frac * volts_ratio * volts_ratio;
+        self.thrust_n = p.max_thrust_n * self.rotor_frac * self.rotor_frac * volts_ratio * volts_ratio;
         // Battery: current from power ∝ thrust^1.5, ohmic sag.
         let hover = self.weight_n();
         let power = if s.motors_on {
@@ -228,13 +203,7 @@ impl Quad {
 
     /// Integrates the translational motion with the given ground-effect ratio, extra
     /// force and wind.
-    pub fn step_motion(
-        &mut self,
-        ge_ratio: f64,
-        wind_w: Vector3<f64>,
-        extra_force_w: Vector3<f64>,
-        dt: f64,
-    ) {
+    pub fn step_motion(&mut self, ge_ratio: f64, wind_w: Vector3<f64>, extra_force_w: Vector3<f64>, dt: f64) {
         let up = self.world_from_body() * Vector3::new(0.0, 0.0, -1.0);
         let thrust = up * (self.thrust_n * ge_ratio);
         let drag = -(self.velocity_w - wind_w) * (self.params.drag_per_s * self.params.mass_kg);
@@ -264,32 +233,21 @@ mod tests {
     fn hover_thrust_holds_height_and_free_fall_accelerates() {
         let mut q = Quad::new(QuadParams::default(), BatteryParams::default(), 1.0);
         q.position_w.z = 2.0;
-        let mut s = Sticks {
-            motors_on: true,
-            ..Sticks::default()
-        };
+        let mut s = Sticks { motors_on: true, ..Sticks::default() };
         for _ in 0..2000 {
             s.thrust = hover_stick(&q);
             q.step_actuators(&s, 0.001);
             q.step_motion(1.0, Vector3::zeros(), Vector3::zeros(), 0.001);
         }
         assert!(q.velocity_w.z.abs() < 0.05, "{}", q.velocity_w.z);
-        assert!(
-            (1800..2400).contains(&hover_stick(&q)),
-            "hover stick {}",
-            hover_stick(&q)
-        );
+        assert!((1800..2400).contains(&hover_stick(&q)), "hover stick {}", hover_stick(&q));
         let mut f = Quad::new(QuadParams::default(), BatteryParams::default(), 1.0);
         for _ in 0..1000 {
             f.step_actuators(&Sticks::default(), 0.001);
             f.step_motion(1.0, Vector3::zeros(), Vector3::zeros(), 0.001);
         }
         // One second of free fall with rotor drag: slower than g·t, faster than 0.9 g·t.
-        assert!(
-            f.velocity_w.z < -0.88 * GRAVITY_MPS2 && f.velocity_w.z > -GRAVITY_MPS2,
-            "{}",
-            f.velocity_w.z
-        );
+        assert!(f.velocity_w.z < -0.88 * GRAVITY_MPS2 && f.velocity_w.z > -GRAVITY_MPS2, "{}", f.velocity_w.z);
     }
 
     #[test]
@@ -307,11 +265,7 @@ mod tests {
         assert!((open_circuit_volts(1.0) - 12.6).abs() < 1e-9);
         assert!((open_circuit_volts(0.5) - 11.52).abs() < 1e-9);
         let mut q = Quad::new(QuadParams::default(), BatteryParams::default(), 1.0);
-        let s = Sticks {
-            thrust: 2300,
-            motors_on: true,
-            ..Sticks::default()
-        };
+        let s = Sticks { thrust: 2300, motors_on: true, ..Sticks::default() };
         q.step_actuators(&s, 0.001);
         for _ in 0..100 {
             q.step_actuators(&s, 0.001);

@@ -64,12 +64,7 @@ pub struct CameraScenario {
 
 impl Default for CameraScenario {
     fn default() -> Self {
-        CameraScenario {
-            pixel_noise_px: 0.5,
-            spurious_blob_rate: 0.0,
-            blob_dropout_rate: 0.0,
-            latency_ms: 4.0,
-        }
+        CameraScenario { pixel_noise_px: 0.5, spurious_blob_rate: 0.0, blob_dropout_rate: 0.0, latency_ms: 4.0 }
     }
 }
 
@@ -87,11 +82,7 @@ pub struct WorldScenario {
 impl Default for WorldScenario {
     fn default() -> Self {
         // 0.05 m/s of indoor air movement (ASHRAE calls < 0.15 m/s still air).
-        WorldScenario {
-            wind_mps: 0.0,
-            gust_mps: 0.05,
-            battery_start: 1.0,
-        }
+        WorldScenario { wind_mps: 0.0, gust_mps: 0.05, battery_start: 1.0 }
     }
 }
 
@@ -130,28 +121,21 @@ pub const BUILT_IN: [&str; 4] = ["circle-cw", "circle-ccw", "rotate-cw", "rotate
 
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
-    #[error("unknown scenario {0:?}: built-in ones are circle-cw, circle-ccw, rotate-cw, rotate-ccw, or give a .toml file")]
+    #[error(
+        "unknown scenario {0:?}: built-in ones are circle-cw, circle-ccw, rotate-cw, rotate-ccw, or give a .toml file"
+    )]
     Unknown(String),
     #[error("cannot read {path}: {source}")]
-    Read {
-        path: String,
-        source: std::io::Error,
-    },
+    Read { path: String, source: std::io::Error },
     #[error("{path}: {source}")]
-    Parse {
-        path: String,
-        source: toml::de::Error,
-    },
+    Parse { path: String, source: toml::de::Error },
     #[error("{path}: {0}", path = .1)]
     Invalid(String, String),
 }
 
 impl Scenario {
     pub fn built_in(name: &str) -> Option<Scenario> {
-        let mut s = Scenario {
-            name: name.into(),
-            ..Scenario::default()
-        };
+        let mut s = Scenario { name: name.into(), ..Scenario::default() };
         match name {
             "circle-cw" => {}
             "circle-ccw" => s.carrier.direction = Direction::Ccw,
@@ -173,27 +157,18 @@ impl Scenario {
         if !name_or_path.ends_with(".toml") && !std::path::Path::new(name_or_path).exists() {
             return Err(ScenarioError::Unknown(name_or_path.into()));
         }
-        let text = std::fs::read_to_string(name_or_path).map_err(|source| ScenarioError::Read {
-            path: name_or_path.into(),
-            source,
-        })?;
+        let text = std::fs::read_to_string(name_or_path)
+            .map_err(|source| ScenarioError::Read { path: name_or_path.into(), source })?;
         Scenario::parse(&text, name_or_path)
     }
 
     pub fn parse(text: &str, path: &str) -> Result<Scenario, ScenarioError> {
-        let mut s: Scenario = toml::from_str(text).map_err(|source| ScenarioError::Parse {
-            path: path.into(),
-            source,
-        })?;
+        let mut s: Scenario =
+            toml::from_str(text).map_err(|source| ScenarioError::Parse { path: path.into(), source })?;
         if s.name.is_empty() || s.name == Scenario::default().name && !text.contains("name") {
-            s.name = std::path::Path::new(path)
-                .file_stem()
-                .and_then(|n| n.to_str())
-                .unwrap_or("scenario")
-                .into();
+            s.name = std::path::Path::new(path).file_stem().and_then(|n| n.to_str()).unwrap_or("scenario").into();
         }
-        s.validate()
-            .map_err(|e| ScenarioError::Invalid(e, path.into()))?;
+        s.validate().map_err(|e| ScenarioError::Invalid(e, path.into()))?;
         Ok(s)
     }
 
@@ -205,40 +180,15 @@ impl Scenario {
             ("carrier.rate_dps", c.rate_dps, 0.0, 180.0),
             ("carrier.rate_slow_dps", c.rate_slow_dps, 0.0, 180.0),
             ("carrier.axis_offset_m", c.axis_offset_m, -2.0, 2.0),
-            (
-                "camera.pixel_noise_px",
-                self.camera.pixel_noise_px,
-                0.0,
-                20.0,
-            ),
-            (
-                "camera.spurious_blob_rate",
-                self.camera.spurious_blob_rate,
-                0.0,
-                1.0,
-            ),
-            (
-                "camera.blob_dropout_rate",
-                self.camera.blob_dropout_rate,
-                0.0,
-                1.0,
-            ),
+            ("camera.pixel_noise_px", self.camera.pixel_noise_px, 0.0, 20.0),
+            ("camera.spurious_blob_rate", self.camera.spurious_blob_rate, 0.0, 1.0),
+            ("camera.blob_dropout_rate", self.camera.blob_dropout_rate, 0.0, 1.0),
             ("camera.latency_ms", self.camera.latency_ms, 0.0, 200.0),
             ("world.wind_mps", self.world.wind_mps, 0.0, 10.0),
             ("world.gust_mps", self.world.gust_mps, 0.0, 10.0),
             ("world.battery_start", self.world.battery_start, 0.05, 1.0),
-            (
-                "faults.i2c_error_rate",
-                self.faults.i2c_error_rate,
-                0.0,
-                1.0,
-            ),
-            (
-                "faults.serial_byte_error_rate",
-                self.faults.serial_byte_error_rate,
-                0.0,
-                0.1,
-            ),
+            ("faults.i2c_error_rate", self.faults.i2c_error_rate, 0.0, 1.0),
+            ("faults.serial_byte_error_rate", self.faults.serial_byte_error_rate, 0.0, 0.1),
         ];
         for (key, v, lo, hi) in checks {
             if !(v.is_finite() && (lo..=hi).contains(&v)) {
@@ -255,9 +205,7 @@ mod tests {
 
     #[test]
     fn unknown_keys_name_key_and_line() {
-        let e = Scenario::parse("name = \"x\"\n[carrier]\nspeed = 1.0\n", "x.toml")
-            .unwrap_err()
-            .to_string();
+        let e = Scenario::parse("name = \"x\"\n[carrier]\nspeed = 1.0\n", "x.toml").unwrap_err().to_string();
         assert!(e.contains("speed") && e.contains("line 3"), "{e}");
     }
 
@@ -271,9 +219,7 @@ mod tests {
 
     #[test]
     fn out_of_range_values_are_rejected() {
-        let e = Scenario::parse("[world]\nbattery_start = 2.0\n", "b.toml")
-            .unwrap_err()
-            .to_string();
+        let e = Scenario::parse("[world]\nbattery_start = 2.0\n", "b.toml").unwrap_err().to_string();
         assert!(e.contains("world.battery_start"), "{e}");
     }
 
@@ -282,9 +228,6 @@ mod tests {
         for n in BUILT_IN {
             assert_eq!(Scenario::built_in(n).unwrap().name, n);
         }
-        assert!(matches!(
-            Scenario::load("nope"),
-            Err(ScenarioError::Unknown(_))
-        ));
+        assert!(matches!(Scenario::load("nope"), Err(ScenarioError::Unknown(_))));
     }
 }

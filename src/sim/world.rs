@@ -130,8 +130,7 @@ impl World {
         quad.position_w = carrier.pattern_to_world(&pad);
         quad.heading_rad = carrier.heading_rad;
         let wind_dir = rng.random_range(0.0..std::f64::consts::TAU);
-        let wind_mean_w =
-            Vector3::new(wind_dir.cos(), wind_dir.sin(), 0.0) * scenario.world.wind_mps;
+        let wind_mean_w = Vector3::new(wind_dir.cos(), wind_dir.sin(), 0.0) * scenario.world.wind_mps;
         let sensor = IrSensor::new(IrSensorParams {
             camera,
             pixel_noise_px: scenario.camera.pixel_noise_px,
@@ -142,20 +141,10 @@ impl World {
         let mut core = EmulatorCore::new(EmulatorConfig::default(), rng.random());
         core.faults.byte_error_rate = scenario.faults.serial_byte_error_rate;
         let servo_cal = ServoCalibration::default();
-        let servos = MockServos::new(
-            servo_cal,
-            servo_cal,
-            params.servo_slew_dps,
-            params.servo_pot_noise_deg,
-            rng.random(),
-        );
+        let servos =
+            MockServos::new(servo_cal, servo_cal, params.servo_slew_dps, params.servo_pot_noise_deg, rng.random());
         let pixart = MockPixArt::new();
-        let devices = Devices {
-            camera: pixart.handle(),
-            pixart,
-            autopilot: Arc::new(Mutex::new(core)),
-            servos,
-        };
+        let devices = Devices { camera: pixart.handle(), pixart, autopilot: Arc::new(Mutex::new(core)), servos };
         let world = World {
             params,
             scenario: scenario.clone(),
@@ -180,14 +169,8 @@ impl World {
     /// The camera's truth relative to the pattern now.
     pub fn truth(&self) -> Truth {
         let p = self.carrier.world_to_pattern(&self.quad.position_w);
-        let yaw = wrap_angle(
-            self.quad.heading_rad - self.carrier.pattern_heading_rad() - std::f64::consts::PI,
-        );
-        Truth {
-            t_s: self.now_s,
-            position_m: p,
-            yaw_rad: yaw,
-        }
+        let yaw = wrap_angle(self.quad.heading_rad - self.carrier.pattern_heading_rad() - std::f64::consts::PI);
+        Truth { t_s: self.now_s, position_m: p, yaw_rad: yaw }
     }
 
     pub fn on_deck(&self) -> bool {
@@ -196,11 +179,7 @@ impl World {
 
     fn camera_from_pattern(&self, pan: f64, tilt: f64) -> Matrix3<f64> {
         let t = self.truth();
-        let body = crate::estimate::geometry::body_from_pattern(
-            t.yaw_rad,
-            self.quad.roll_rad,
-            self.quad.pitch_rad,
-        );
+        let body = crate::estimate::geometry::body_from_pattern(t.yaw_rad, self.quad.roll_rad, self.quad.pitch_rad);
         camera_from_body(pan, tilt) * body
     }
 
@@ -208,18 +187,9 @@ impl World {
     pub fn step(&mut self, devices: &Devices) {
         let dt = PHYSICS_DT_S;
         let now = self.now_s + dt;
-        let eff = devices
-            .autopilot
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .effective_sticks(now);
-        let sticks = Sticks {
-            pitch: eff.pitch,
-            roll: eff.roll,
-            yaw: eff.yaw,
-            thrust: eff.thrust,
-            motors_on: eff.motors_on,
-        };
+        let eff = devices.autopilot.lock().unwrap_or_else(|e| e.into_inner()).effective_sticks(now);
+        let sticks =
+            Sticks { pitch: eff.pitch, roll: eff.roll, yaw: eff.yaw, thrust: eff.thrust, motors_on: eff.motors_on };
         self.carrier.step(dt, self.carrier_fast);
         self.quad.step_actuators(&sticks, dt);
         self.step_air(dt);
@@ -265,8 +235,7 @@ impl World {
     /// Mean ground-effect ratio over the four rotors, each over the deck or the floor.
     fn ground_effect(&self) -> f64 {
         // From the camera (the body's reference point) down to the skids, up to the rotors.
-        let skid_to_rotor =
-            self.params.quad.rotor_height_above_skids_m - self.mission.camera_height_above_skids_m;
+        let skid_to_rotor = self.params.quad.rotor_height_above_skids_m - self.mission.camera_height_above_skids_m;
         let r = self.params.quad.rotor_radius_m;
         let rotors = self.quad.rotor_positions_w(skid_to_rotor);
         rotors
@@ -283,26 +252,17 @@ impl World {
         let p = self.carrier.world_to_pattern(&self.quad.position_w);
         let surface = self.carrier.surface_z(Vector2::new(p.x, p.y));
         let on_deck = surface > -self.carrier.pattern_height_m() + 1e-9;
-        (
-            p.z - self.mission.camera_height_above_skids_m - surface,
-            on_deck,
-        )
+        (p.z - self.mission.camera_height_above_skids_m - surface, on_deck)
     }
 
     fn downwash_noise(&mut self) -> f64 {
         let (h, _) = self.skid_height();
-        let fade = (1.0
-            - (h + self.params.quad.rotor_height_above_skids_m)
-                / (3.0 * self.params.quad.rotor_radius_m))
+        let fade = (1.0 - (h + self.params.quad.rotor_height_above_skids_m) / (3.0 * self.params.quad.rotor_radius_m))
             .clamp(0.0, 1.0);
         if fade <= 0.0 {
             return 0.0;
         }
-        self.params.downwash_thrust_noise
-            * fade
-            * Normal::new(0.0, 1.0)
-                .expect("unit normal")
-                .sample(&mut self.rng)
+        self.params.downwash_thrust_noise * fade * Normal::new(0.0, 1.0).expect("unit normal").sample(&mut self.rng)
     }
 
     fn check_contact(&mut self, now: f64) {
@@ -349,10 +309,7 @@ impl World {
             return;
         }
         // A crash on the ground stops the motors (the UAV has tipped over).
-        if self
-            .contacts
-            .last()
-            .is_some_and(|c| !c.on_deck || c.tilt_rad > 0.5)
+        if self.contacts.last().is_some_and(|c| !c.on_deck || c.tilt_rad > 0.5)
             && now - self.contacts.last().map_or(now, |c| c.t_s) > 0.2
         {
             core.force_motors_off();
@@ -369,19 +326,13 @@ impl World {
             let latency = self.scenario.camera.latency_ms / 1000.0;
             self.pending.push_back((now + latency, blobs, truth));
         }
-        while self
-            .pending
-            .front()
-            .is_some_and(|(t, _, _)| *t <= now + 1e-9)
-        {
+        while self.pending.front().is_some_and(|(t, _, _)| *t <= now + 1e-9) {
             let (_, blobs, truth) = self.pending.pop_front().expect("checked");
             devices.camera.set_blobs(blobs);
             self.shown_truth = truth;
         }
         if self.scenario.faults.i2c_error_rate > 0.0
-            && self
-                .rng
-                .random_bool(self.scenario.faults.i2c_error_rate * PHYSICS_DT_S / 0.004)
+            && self.rng.random_bool(self.scenario.faults.i2c_error_rate * PHYSICS_DT_S / 0.004)
         {
             devices.camera.inject_bus_error(1);
         }

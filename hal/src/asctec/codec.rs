@@ -104,10 +104,7 @@ pub const CTRL_INPUT_LEN: usize = 17;
 pub fn encode_ctrl_input(c: &CtrlInput) -> [u8; CTRL_INPUT_LEN] {
     let mut out = [0u8; CTRL_INPUT_LEN];
     out[..5].copy_from_slice(b">*>di");
-    for (i, v) in [c.pitch, c.roll, c.yaw, c.thrust, c.ctrl, c.checksum()]
-        .iter()
-        .enumerate()
-    {
+    for (i, v) in [c.pitch, c.roll, c.yaw, c.thrust, c.ctrl, c.checksum()].iter().enumerate() {
         out[5 + 2 * i..7 + 2 * i].copy_from_slice(&v.to_le_bytes());
     }
     out
@@ -271,11 +268,7 @@ impl ImuCalcData {
         for (o, v) in i32s {
             p[o..o + 4].copy_from_slice(&v.to_le_bytes());
         }
-        for (o, v) in [
-            (24, self.acc_x_calib),
-            (26, self.acc_y_calib),
-            (28, self.acc_z_calib),
-        ] {
+        for (o, v) in [(24, self.acc_x_calib), (26, self.acc_y_calib), (28, self.acc_z_calib)] {
             p[o..o + 2].copy_from_slice(&v.to_le_bytes());
         }
         p
@@ -287,10 +280,7 @@ impl RcData {
         if p.len() < RC_DATA_LEN {
             return None;
         }
-        let mut r = RcData {
-            lock: p[32],
-            ..RcData::default()
-        };
+        let mut r = RcData { lock: p[32], ..RcData::default() };
         for i in 0..8 {
             r.channels_in[i] = u16_at(p, 2 * i);
             r.channels_out[i] = u16_at(p, 16 + 2 * i);
@@ -419,9 +409,7 @@ impl VehicleDecoder {
                     }
                     let msg = match descriptor {
                         pd::LL_STATUS => LlStatus::decode(payload).map(VehicleMessage::LlStatus),
-                        pd::IMU_CALCDATA => {
-                            ImuCalcData::decode(payload).map(VehicleMessage::ImuCalc)
-                        }
+                        pd::IMU_CALCDATA => ImuCalcData::decode(payload).map(VehicleMessage::ImuCalc),
                         pd::RC_DATA => RcData::decode(payload).map(VehicleMessage::Rc),
                         _ => None,
                     }
@@ -477,13 +465,7 @@ impl HostDecoder {
                         return None;
                     }
                     let v = |i: usize| i16::from_le_bytes([src[5 + 2 * i], src[6 + 2 * i]]);
-                    let c = CtrlInput {
-                        pitch: v(0),
-                        roll: v(1),
-                        yaw: v(2),
-                        thrust: v(3),
-                        ctrl: v(4),
-                    };
+                    let c = CtrlInput { pitch: v(0), roll: v(1), yaw: v(2), thrust: v(3), ctrl: v(4) };
                     let sum = v(5);
                     if sum != c.checksum() {
                         // Like the autopilot: a command with a bad checksum is ignored.
@@ -529,9 +511,7 @@ mod tests {
     use super::*;
 
     fn hex(s: &str) -> Vec<u8> {
-        s.split_whitespace()
-            .map(|b| u8::from_str_radix(b, 16).unwrap())
-            .collect()
+        s.split_whitespace().map(|b| u8::from_str_radix(b, 16).unwrap()).collect()
     }
 
     #[test]
@@ -542,53 +522,25 @@ mod tests {
 
     #[test]
     fn commands_match_the_reference_vectors() {
-        assert_eq!(
-            encode_poll(poll::LL_STATUS | poll::IMU_CALCDATA).to_vec(),
-            hex("3E 2A 3E 70 05 00")
-        );
+        assert_eq!(encode_poll(poll::LL_STATUS | poll::IMU_CALCDATA).to_vec(), hex("3E 2A 3E 70 05 00"));
         assert_eq!(encode_poll(0x0200).to_vec(), hex("3E 2A 3E 70 00 02"));
-        let c = CtrlInput {
-            pitch: 100,
-            roll: -200,
-            yaw: 0,
-            thrust: 1500,
-            ctrl: 0x0F,
-        };
+        let c = CtrlInput { pitch: 100, roll: -200, yaw: 0, thrust: 1500, ctrl: 0x0F };
         assert_eq!(c.checksum() as u16, 0xB031);
-        assert_eq!(
-            encode_ctrl_input(&c).to_vec(),
-            hex("3E 2A 3E 64 69 64 00 38 FF 00 00 DC 05 0F 00 31 B0")
-        );
-        let gesture = CtrlInput {
-            yaw: -2047,
-            ctrl: 0x0C,
-            ..CtrlInput::default()
-        };
-        assert_eq!(
-            encode_ctrl_input(&gesture).to_vec(),
-            hex("3E 2A 3E 64 69 00 00 00 00 01 F8 00 00 0C 00 B7 A2")
-        );
-        let neutral = CtrlInput {
-            ctrl: 0x0C,
-            ..CtrlInput::default()
-        };
-        assert_eq!(
-            encode_ctrl_input(&neutral).to_vec(),
-            hex("3E 2A 3E 64 69 00 00 00 00 00 00 00 00 0C 00 B6 AA")
-        );
+        assert_eq!(encode_ctrl_input(&c).to_vec(), hex("3E 2A 3E 64 69 64 00 38 FF 00 00 DC 05 0F 00 31 B0"));
+        let gesture = CtrlInput { yaw: -2047, ctrl: 0x0C, ..CtrlInput::default() };
+        assert_eq!(encode_ctrl_input(&gesture).to_vec(), hex("3E 2A 3E 64 69 00 00 00 00 01 F8 00 00 0C 00 B7 A2"));
+        let neutral = CtrlInput { ctrl: 0x0C, ..CtrlInput::default() };
+        assert_eq!(encode_ctrl_input(&neutral).to_vec(), hex("3E 2A 3E 64 69 00 00 00 00 00 00 00 00 0C 00 B6 AA"));
     }
 
-    const LL_FRAME: &str =
-        "3E 2A 3E 10 00 02 18 2E 00 00 00 00 E8 03 01 00 00 00 21 00 00 00 52 1D 3C 23 3C";
+    const LL_FRAME: &str = "3E 2A 3E 10 00 02 18 2E 00 00 00 00 E8 03 01 00 00 00 21 00 00 00 52 1D 3C 23 3C";
 
     #[test]
     fn decodes_the_reference_ll_status_frame() {
         let mut buf = BytesMut::from(&hex(LL_FRAME)[..]);
         let mut d = VehicleDecoder::default();
         let msg = d.decode(&mut buf).unwrap();
-        let VehicleMessage::LlStatus(s) = msg else {
-            panic!("{msg:?}")
-        };
+        let VehicleMessage::LlStatus(s) = msg else { panic!("{msg:?}") };
         assert_eq!(s.battery_voltage_1_mv, 11800);
         assert_eq!(s.cpu_load, 1000);
         assert_eq!(s.flight_mode, 0x21);
@@ -644,21 +596,12 @@ mod tests {
         stream.extend_from_slice(&hex(LL_FRAME));
         let mut buf = BytesMut::from(&stream[..]);
         let mut d = VehicleDecoder::default();
-        assert!(matches!(
-            d.decode(&mut buf),
-            Some(VehicleMessage::LlStatus(_))
-        ));
+        assert!(matches!(d.decode(&mut buf), Some(VehicleMessage::LlStatus(_))));
     }
 
     #[test]
     fn host_decoder_reads_commands_one_byte_at_a_time() {
-        let c = CtrlInput {
-            pitch: 100,
-            roll: -200,
-            yaw: 0,
-            thrust: 1500,
-            ctrl: 0x0F,
-        };
+        let c = CtrlInput { pitch: 100, roll: -200, yaw: 0, thrust: 1500, ctrl: 0x0F };
         let mut stream = encode_ctrl_input(&c).to_vec();
         stream.extend_from_slice(&encode_poll(5));
         let mut corrupted = encode_ctrl_input(&c).to_vec();
@@ -679,17 +622,9 @@ mod tests {
 
     #[test]
     fn telemetry_structs_round_trip() {
-        let imu = ImuCalcData {
-            angle_nick_mdeg: -1234,
-            angle_roll_mdeg: 5678,
-            height_mm: 480,
-            ..Default::default()
-        };
+        let imu = ImuCalcData { angle_nick_mdeg: -1234, angle_roll_mdeg: 5678, height_mm: 480, ..Default::default() };
         assert_eq!(ImuCalcData::decode(&imu.encode()), Some(imu));
-        let mut rc = RcData {
-            lock: 1,
-            ..Default::default()
-        };
+        let mut rc = RcData { lock: 1, ..Default::default() };
         rc.channels_out[4] = 4095;
         assert!(RcData::decode(&rc.encode()).unwrap().serial_switch_on());
     }

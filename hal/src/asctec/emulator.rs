@@ -15,8 +15,7 @@ use rand_chacha::ChaCha8Rng;
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 
 use super::codec::{
-    ctrl, encode_frame, flight_mode, pd, poll, CtrlInput, HostDecoder, HostMessage, ImuCalcData,
-    LlStatus, RcData,
+    ctrl, encode_frame, flight_mode, pd, poll, CtrlInput, HostDecoder, HostMessage, ImuCalcData, LlStatus, RcData,
 };
 
 /// Behaviour settings of the emulated autopilot.
@@ -32,11 +31,7 @@ pub struct EmulatorConfig {
 
 impl Default for EmulatorConfig {
     fn default() -> Self {
-        EmulatorConfig {
-            command_timeout_s: 0.2,
-            gesture_hold_s: 0.5,
-            rc_thrust: 0,
-        }
+        EmulatorConfig { command_timeout_s: 0.2, gesture_hold_s: 0.5, rc_thrust: 0 }
     }
 }
 
@@ -98,10 +93,7 @@ impl EmulatorCore {
             cfg,
             decoder: HostDecoder::default(),
             rx: BytesMut::with_capacity(256),
-            vehicle: VehicleState {
-                battery_v: 12.4,
-                ..Default::default()
-            },
+            vehicle: VehicleState { battery_v: 12.4, ..Default::default() },
             serial_switch_on: true,
             faults: LinkFaults::default(),
             motors_on: false,
@@ -132,10 +124,7 @@ impl EmulatorCore {
     }
 
     fn serial_active(&self, now_s: f64) -> bool {
-        self.serial_switch_on
-            && self
-                .last_ctrl
-                .is_some_and(|(_, t)| now_s - t <= self.cfg.command_timeout_s)
+        self.serial_switch_on && self.last_ctrl.is_some_and(|(_, t)| now_s - t <= self.cfg.command_timeout_s)
     }
 
     /// Feeds bytes from the host; returns the bytes the autopilot sends back.
@@ -164,9 +153,7 @@ impl EmulatorCore {
     fn answer_poll(&mut self, mask: u16, out: &mut BytesMut) {
         let v = self.vehicle;
         let mut send = |core: &mut Self, descriptor: u8, payload: &[u8]| {
-            if core.faults.frame_drop_rate > 0.0
-                && core.rng.random_bool(core.faults.frame_drop_rate.min(1.0))
-            {
+            if core.faults.frame_drop_rate > 0.0 && core.rng.random_bool(core.faults.frame_drop_rate.min(1.0)) {
                 return;
             }
             encode_frame(descriptor, payload, out);
@@ -180,8 +167,7 @@ impl EmulatorCore {
                 mode |= flight_mode::SERIAL_ACTIVE;
             }
             let s = LlStatus {
-                battery_voltage_1_mv: (v.battery_v * 1000.0).round().clamp(0.0, i16::MAX as f64)
-                    as i16,
+                battery_voltage_1_mv: (v.battery_v * 1000.0).round().clamp(0.0, i16::MAX as f64) as i16,
                 cpu_load: 1000,
                 compass_enabled: 1,
                 flying: self.motors_on as u8,
@@ -205,20 +191,8 @@ impl EmulatorCore {
             send(self, pd::IMU_CALCDATA, &imu.encode());
         }
         if mask & poll::RC_DATA != 0 {
-            let mut rc = RcData {
-                lock: 1,
-                ..RcData::default()
-            };
-            rc.channels_out = [
-                2047,
-                2047,
-                self.cfg.rc_thrust.max(0) as u16,
-                2047,
-                0,
-                0,
-                0,
-                0,
-            ];
+            let mut rc = RcData { lock: 1, ..RcData::default() };
+            rc.channels_out = [2047, 2047, self.cfg.rc_thrust.max(0) as u16, 2047, 0, 0, 0, 0];
             rc.channels_out[4] = if self.serial_switch_on { 4095 } else { 0 };
             rc.channels_in = rc.channels_out;
             send(self, pd::RC_DATA, &rc.encode());
@@ -254,15 +228,10 @@ impl EmulatorCore {
     }
 
     fn sticks_at(&self, now_s: f64) -> EffectiveSticks {
-        let rc = EffectiveSticks {
-            thrust: self.cfg.rc_thrust,
-            motors_on: self.motors_on,
-            ..Default::default()
-        };
+        let rc = EffectiveSticks { thrust: self.cfg.rc_thrust, motors_on: self.motors_on, ..Default::default() };
         match self.last_ctrl {
             Some((c, _)) if self.serial_active(now_s) => {
-                let pick =
-                    |bit: i16, serial: i16, rc: i16| if c.ctrl & bit != 0 { serial } else { rc };
+                let pick = |bit: i16, serial: i16, rc: i16| if c.ctrl & bit != 0 { serial } else { rc };
                 EffectiveSticks {
                     pitch: pick(ctrl::PITCH, c.pitch.clamp(-2047, 2047), rc.pitch),
                     roll: pick(ctrl::ROLL, c.roll.clamp(-2047, 2047), rc.roll),
@@ -303,10 +272,7 @@ where
             return Ok(());
         }
         let now_s = origin.elapsed().as_secs_f64();
-        let reply = core
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .receive(&buf[..n], now_s);
+        let reply = core.lock().unwrap_or_else(|e| e.into_inner()).receive(&buf[..n], now_s);
         if !reply.is_empty() {
             stream.write_all(&reply).await?;
         }
@@ -324,20 +290,8 @@ mod tests {
 
     #[test]
     fn applies_only_selected_axes_while_the_switch_is_on() {
-        let mut core = EmulatorCore::new(
-            EmulatorConfig {
-                rc_thrust: 1000,
-                ..Default::default()
-            },
-            1,
-        );
-        let c = CtrlInput {
-            pitch: 300,
-            roll: -400,
-            yaw: 50,
-            thrust: 2500,
-            ctrl: ctrl::PITCH | ctrl::THRUST,
-        };
+        let mut core = EmulatorCore::new(EmulatorConfig { rc_thrust: 1000, ..Default::default() }, 1);
+        let c = CtrlInput { pitch: 300, roll: -400, yaw: 50, thrust: 2500, ctrl: ctrl::PITCH | ctrl::THRUST };
         send(&mut core, c, 0.0);
         let s = core.effective_sticks(0.01);
         assert_eq!((s.pitch, s.roll, s.yaw, s.thrust), (300, 0, 0, 2500));
@@ -349,15 +303,7 @@ mod tests {
     #[test]
     fn commands_time_out_to_rc() {
         let mut core = EmulatorCore::new(EmulatorConfig::default(), 1);
-        send(
-            &mut core,
-            CtrlInput {
-                thrust: 2000,
-                ctrl: ctrl::ALL_AXES,
-                ..Default::default()
-            },
-            0.0,
-        );
+        send(&mut core, CtrlInput { thrust: 2000, ctrl: ctrl::ALL_AXES, ..Default::default() }, 0.0);
         assert_eq!(core.effective_sticks(0.1).thrust, 2000);
         assert_eq!(core.effective_sticks(0.5).thrust, 0);
     }
@@ -365,24 +311,13 @@ mod tests {
     #[test]
     fn gesture_starts_and_stops_the_motors() {
         let mut core = EmulatorCore::new(EmulatorConfig::default(), 1);
-        let start = CtrlInput {
-            yaw: -2047,
-            ctrl: ctrl::YAW | ctrl::THRUST,
-            ..Default::default()
-        };
+        let start = CtrlInput { yaw: -2047, ctrl: ctrl::YAW | ctrl::THRUST, ..Default::default() };
         for i in 0..=30 {
             send(&mut core, start, i as f64 * 0.02);
         }
         assert!(core.motors_on());
         // Still held: nothing more happens; after release a stop gesture stops them.
-        send(
-            &mut core,
-            CtrlInput {
-                ctrl: ctrl::YAW | ctrl::THRUST,
-                ..Default::default()
-            },
-            0.7,
-        );
+        send(&mut core, CtrlInput { ctrl: ctrl::YAW | ctrl::THRUST, ..Default::default() }, 0.7);
         let stop = CtrlInput { yaw: 2047, ..start };
         for i in 0..=30 {
             send(&mut core, stop, 0.8 + i as f64 * 0.02);
@@ -395,22 +330,15 @@ mod tests {
         let mut core = EmulatorCore::new(EmulatorConfig::default(), 1);
         core.vehicle.battery_v = 11.8;
         core.vehicle.roll_rad = 0.1;
-        let mut out = core.receive(
-            &encode_poll(poll::LL_STATUS | poll::IMU_CALCDATA | poll::RC_DATA),
-            0.0,
-        );
+        let mut out = core.receive(&encode_poll(poll::LL_STATUS | poll::IMU_CALCDATA | poll::RC_DATA), 0.0);
         let mut d = VehicleDecoder::default();
         let mut got = Vec::new();
         while let Some(m) = d.decode(&mut out) {
             got.push(m);
         }
         assert_eq!(got.len(), 3);
-        assert!(got
-            .iter()
-            .any(|m| matches!(m, VehicleMessage::LlStatus(s) if s.battery_voltage_1_mv == 11800)));
-        assert!(got
-            .iter()
-            .any(|m| matches!(m, VehicleMessage::ImuCalc(i) if i.angle_roll_mdeg == 5730)));
+        assert!(got.iter().any(|m| matches!(m, VehicleMessage::LlStatus(s) if s.battery_voltage_1_mv == 11800)));
+        assert!(got.iter().any(|m| matches!(m, VehicleMessage::ImuCalc(i) if i.angle_roll_mdeg == 5730)));
     }
 
     #[test]

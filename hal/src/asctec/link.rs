@@ -12,8 +12,7 @@ use tokio::time::{Duration, Instant};
 use tokio_util::codec::Framed;
 
 use super::codec::{
-    ctrl, poll, CtrlInput, DecodeStats, HostCodec, HostMessage, ImuCalcData, LlStatus, RcData,
-    VehicleMessage,
+    ctrl, poll, CtrlInput, DecodeStats, HostCodec, HostMessage, ImuCalcData, LlStatus, RcData, VehicleMessage,
 };
 use super::{AutopilotRequest, AutopilotTelemetry};
 
@@ -52,13 +51,7 @@ impl Default for LinkConfig {
 }
 
 /// The command handed to the autopilot once control is given back to the RC pilot.
-pub const RELEASE_TO_RC: CtrlInput = CtrlInput {
-    pitch: 0,
-    roll: 0,
-    yaw: 0,
-    thrust: 0,
-    ctrl: 0,
-};
+pub const RELEASE_TO_RC: CtrlInput = CtrlInput { pitch: 0, roll: 0, yaw: 0, thrust: 0, ctrl: 0 };
 
 /// Clamps an ordinary stick command to the autopilot's ranges and the yaw limit.
 pub fn clamp_sticks(c: CtrlInput) -> CtrlInput {
@@ -88,15 +81,8 @@ impl CommandScheduler {
         cfg: &LinkConfig,
         now_s: f64,
     ) -> CtrlInput {
-        let gesture = |yaw: i16| CtrlInput {
-            yaw,
-            ctrl: ctrl::YAW | ctrl::THRUST,
-            ..CtrlInput::default()
-        };
-        let idle = CtrlInput {
-            ctrl: ctrl::YAW | ctrl::THRUST,
-            ..CtrlInput::default()
-        };
+        let gesture = |yaw: i16| CtrlInput { yaw, ctrl: ctrl::YAW | ctrl::THRUST, ..CtrlInput::default() };
+        let idle = CtrlInput { ctrl: ctrl::YAW | ctrl::THRUST, ..CtrlInput::default() };
         match request {
             AutopilotRequest::Sticks(c) => {
                 self.gesture_started_s = None;
@@ -264,16 +250,12 @@ impl AutopilotTelemetry {
     /// Roll and pitch from IMU_CALCDATA, radians.
     pub fn attitude_rad(&self) -> Option<(f64, f64)> {
         self.imu.map(|i: ImuCalcData| {
-            (
-                (i.angle_roll_mdeg as f64 / 1000.0).to_radians(),
-                (i.angle_nick_mdeg as f64 / 1000.0).to_radians(),
-            )
+            ((i.angle_roll_mdeg as f64 / 1000.0).to_radians(), (i.angle_nick_mdeg as f64 / 1000.0).to_radians())
         })
     }
 
     pub fn battery_v(&self) -> Option<f64> {
-        self.ll_status
-            .map(|s: LlStatus| s.battery_voltage_1_mv as f64 / 1000.0)
+        self.ll_status.map(|s: LlStatus| s.battery_voltage_1_mv as f64 / 1000.0)
     }
 
     pub fn flying(&self) -> bool {
@@ -282,9 +264,9 @@ impl AutopilotTelemetry {
 
     /// The RC's serial switch, from RC_DATA or LL_STATUS's flightMode.
     pub fn serial_switch_on(&self) -> Option<bool> {
-        self.rc.map(|r: RcData| r.serial_switch_on()).or(self
-            .ll_status
-            .map(|s| s.flight_mode & super::codec::flight_mode::SERIAL_ENABLED != 0))
+        self.rc
+            .map(|r: RcData| r.serial_switch_on())
+            .or(self.ll_status.map(|s| s.flight_mode & super::codec::flight_mode::SERIAL_ENABLED != 0))
     }
 }
 
@@ -294,34 +276,15 @@ mod tests {
 
     #[test]
     fn ordinary_commands_never_reach_the_gesture_yaw() {
-        let c = clamp_sticks(CtrlInput {
-            pitch: 3000,
-            roll: -3000,
-            yaw: -2047,
-            thrust: 5000,
-            ctrl: 0x7F,
-        });
-        assert_eq!(
-            c,
-            CtrlInput {
-                pitch: 2047,
-                roll: -2047,
-                yaw: -1700,
-                thrust: 4095,
-                ctrl: 0x0F
-            }
-        );
+        let c = clamp_sticks(CtrlInput { pitch: 3000, roll: -3000, yaw: -2047, thrust: 5000, ctrl: 0x7F });
+        assert_eq!(c, CtrlInput { pitch: 2047, roll: -2047, yaw: -1700, thrust: 4095, ctrl: 0x0F });
     }
 
     #[test]
     fn stale_requests_release_control_to_rc() {
         let mut s = CommandScheduler::default();
         let cfg = LinkConfig::default();
-        let req = AutopilotRequest::Sticks(CtrlInput {
-            thrust: 2000,
-            ctrl: 0x0F,
-            ..Default::default()
-        });
+        let req = AutopilotRequest::Sticks(CtrlInput { thrust: 2000, ctrl: 0x0F, ..Default::default() });
         assert_eq!(s.next(req, 0.01, Some(true), &cfg, 1.0).thrust, 2000);
         assert_eq!(s.next(req, 0.5, Some(true), &cfg, 1.0), RELEASE_TO_RC);
     }

@@ -53,8 +53,7 @@ impl State {
             0x01 => {
                 let mut out = Vec::with_capacity(10);
                 for pair in blobs.chunks(2) {
-                    let rec =
-                        |b: &Option<Blob>| b.map(|b| (b.u_px, b.v_px)).unwrap_or((1023, 1023));
+                    let rec = |b: &Option<Blob>| b.map(|b| (b.u_px, b.v_px)).unwrap_or((1023, 1023));
                     let (x1, y1) = rec(&pair[0]);
                     let (x2, y2) = rec(&pair[1]);
                     out.push((x1 & 0xFF) as u8);
@@ -140,9 +139,7 @@ impl MockPixArt {
     }
 
     pub fn handle(&self) -> MockPixArtHandle {
-        MockPixArtHandle {
-            state: self.state.clone(),
-        }
+        MockPixArtHandle { state: self.state.clone() }
     }
 
     fn lock(&self) -> MutexGuard<'_, State> {
@@ -205,11 +202,7 @@ impl ErrorType for MockPixArt {
 }
 
 impl I2c for MockPixArt {
-    fn transaction(
-        &mut self,
-        address: u8,
-        operations: &mut [Operation<'_>],
-    ) -> Result<(), Self::Error> {
+    fn transaction(&mut self, address: u8, operations: &mut [Operation<'_>]) -> Result<(), Self::Error> {
         let mut s = self.lock();
         s.transactions += 1;
         if address != ADDRESS {

@@ -46,16 +46,8 @@ impl AxisFlips {
     /// Maps a raw sensor blob into the image convention.
     pub fn apply(&self, b: Blob) -> Blob {
         Blob {
-            u_px: if self.flip_u {
-                IMAGE_WIDTH_PX - 1 - b.u_px
-            } else {
-                b.u_px
-            },
-            v_px: if self.flip_v {
-                IMAGE_HEIGHT_PX - 1 - b.v_px
-            } else {
-                b.v_px
-            },
+            u_px: if self.flip_u { IMAGE_WIDTH_PX - 1 - b.u_px } else { b.u_px },
+            v_px: if self.flip_v { IMAGE_HEIGHT_PX - 1 - b.v_px } else { b.v_px },
             size: b.size,
         }
     }

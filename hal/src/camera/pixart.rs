@@ -59,39 +59,15 @@ impl Sensitivity {
     /// The two register blocks written for this setting.
     pub fn blocks(self) -> Option<([u8; 9], [u8; 2])> {
         Some(match self {
-            Sensitivity::WiiLevel(1) => (
-                [0x02, 0x00, 0x00, 0x71, 0x01, 0x00, 0x64, 0x00, 0xFE],
-                [0xFD, 0x05],
-            ),
-            Sensitivity::WiiLevel(2) => (
-                [0x02, 0x00, 0x00, 0x71, 0x01, 0x00, 0x96, 0x00, 0xB4],
-                [0xB3, 0x04],
-            ),
-            Sensitivity::WiiLevel(3) => (
-                [0x02, 0x00, 0x00, 0x71, 0x01, 0x00, 0xAA, 0x00, 0x64],
-                [0x63, 0x03],
-            ),
-            Sensitivity::WiiLevel(4) => (
-                [0x02, 0x00, 0x00, 0x71, 0x01, 0x00, 0xC8, 0x00, 0x36],
-                [0x35, 0x03],
-            ),
-            Sensitivity::WiiLevel(5) => (
-                [0x07, 0x00, 0x00, 0x71, 0x01, 0x00, 0x72, 0x00, 0x20],
-                [0x1F, 0x03],
-            ),
+            Sensitivity::WiiLevel(1) => ([0x02, 0x00, 0x00, 0x71, 0x01, 0x00, 0x64, 0x00, 0xFE], [0xFD, 0x05]),
+            Sensitivity::WiiLevel(2) => ([0x02, 0x00, 0x00, 0x71, 0x01, 0x00, 0x96, 0x00, 0xB4], [0xB3, 0x04]),
+            Sensitivity::WiiLevel(3) => ([0x02, 0x00, 0x00, 0x71, 0x01, 0x00, 0xAA, 0x00, 0x64], [0x63, 0x03]),
+            Sensitivity::WiiLevel(4) => ([0x02, 0x00, 0x00, 0x71, 0x01, 0x00, 0xC8, 0x00, 0x36], [0x35, 0x03]),
+            Sensitivity::WiiLevel(5) => ([0x07, 0x00, 0x00, 0x71, 0x01, 0x00, 0x72, 0x00, 0x20], [0x1F, 0x03]),
             Sensitivity::WiiLevel(_) => return None,
-            Sensitivity::Marcan => (
-                [0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x90, 0x00, 0xC0],
-                [0x40, 0x00],
-            ),
-            Sensitivity::Inio => (
-                [0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x90, 0x00, 0x41],
-                [0x40, 0x00],
-            ),
-            Sensitivity::Kestrel => (
-                [0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0xFF, 0x00, 0x0C],
-                [0x00, 0x00],
-            ),
+            Sensitivity::Marcan => ([0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x90, 0x00, 0xC0], [0x40, 0x00]),
+            Sensitivity::Inio => ([0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x90, 0x00, 0x41], [0x40, 0x00]),
+            Sensitivity::Kestrel => ([0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0xFF, 0x00, 0x0C], [0x00, 0x00]),
             Sensitivity::Custom { block1, block2 } => (block1, block2),
         })
     }
@@ -157,11 +133,7 @@ pub fn decode_extended(data: &[u8; 12]) -> [Option<Blob>; 4] {
         let x = rec[0] as u16 | (((rec[2] & 0x30) as u16) << 4);
         let y = rec[1] as u16 | (((rec[2] & 0xC0) as u16) << 2);
         if y < IMAGE_HEIGHT_PX {
-            out[i] = Some(Blob {
-                u_px: x,
-                v_px: y,
-                size: rec[2] & 0x0F,
-            });
+            out[i] = Some(Blob { u_px: x, v_px: y, size: rec[2] & 0x0F });
         }
     }
     out
@@ -174,9 +146,8 @@ pub fn encode_extended(slots: &[Option<Blob>; 4]) -> [u8; 12] {
         if let Some(b) = s {
             out[3 * i] = (b.u_px & 0xFF) as u8;
             out[3 * i + 1] = (b.v_px & 0xFF) as u8;
-            out[3 * i + 2] = (((b.v_px >> 8) as u8 & 0x03) << 6)
-                | (((b.u_px >> 8) as u8 & 0x03) << 4)
-                | (b.size & 0x0F);
+            out[3 * i + 2] =
+                (((b.v_px >> 8) as u8 & 0x03) << 6) | (((b.u_px >> 8) as u8 & 0x03) << 4) | (b.size & 0x0F);
         }
     }
     out
@@ -238,10 +209,7 @@ impl<I2C: I2c, D: DelayNs> PixArt<I2C, D> {
     /// Wii firmware, the Linux kernel and most direct-I²C drivers use; the whole blocks
     /// are written so that no register keeps an unknown power-on value.
     fn initialise(&mut self) -> Result<(), PixArtError<I2C::Error>> {
-        let (b1, b2) = self
-            .sensitivity
-            .blocks()
-            .unwrap_or(([0x02, 0, 0, 0x71, 0x01, 0, 0xAA, 0, 0x64], [0x63, 0x03]));
+        let (b1, b2) = self.sensitivity.blocks().unwrap_or(([0x02, 0, 0, 0x71, 0x01, 0, 0xAA, 0, 0x64], [0x63, 0x03]));
         self.write(&[Register::CONTROL, CONTROL_CONFIGURE])?;
         let mut block1 = [0u8; 10];
         block1[0] = Register::BLOCK1;
@@ -250,8 +218,7 @@ impl<I2C: I2c, D: DelayNs> PixArt<I2C, D> {
         self.write(&[Register::BLOCK2, b2[0], b2[1]])?;
         self.write(&[Register::MODE, MODE_EXTENDED])?;
         self.write(&[Register::CONTROL, CONTROL_RUN])?;
-        self.delay
-            .delay_ms(100u32.saturating_sub(self.write_delay_ms));
+        self.delay.delay_ms(100u32.saturating_sub(self.write_delay_ms));
         self.configured = true;
         self.last = None;
         Ok(())
@@ -259,9 +226,7 @@ impl<I2C: I2c, D: DelayNs> PixArt<I2C, D> {
 
     fn read_raw(&mut self) -> Result<[u8; 12], PixArtError<I2C::Error>> {
         let mut buf = [0u8; EXTENDED_READ_LEN];
-        self.i2c
-            .write_read(ADDRESS, &[Register::DATA], &mut buf)
-            .map_err(Self::map_err)?;
+        self.i2c.write_read(ADDRESS, &[Register::DATA], &mut buf).map_err(Self::map_err)?;
         let mut data = [0u8; 12];
         data.copy_from_slice(&buf[1..]);
         Ok(data)
@@ -280,10 +245,7 @@ impl<I2C: I2c, D: DelayNs> PixArt<I2C, D> {
         Err(PixArtError::Torn(MAX_READS_PER_POLL))
     }
 
-    fn track_error<T>(
-        &mut self,
-        r: Result<T, PixArtError<I2C::Error>>,
-    ) -> Result<T, PixArtError<I2C::Error>> {
+    fn track_error<T>(&mut self, r: Result<T, PixArtError<I2C::Error>>) -> Result<T, PixArtError<I2C::Error>> {
         match &r {
             Ok(_) => self.consecutive_errors = 0,
             Err(_) => {
@@ -325,11 +287,7 @@ where
         let repeated = self.last == Some(data);
         self.last = Some(data);
         let slots = decode_extended(&data).map(|s| s.map(|b| self.flips.apply(b)));
-        Ok(IrFrame {
-            t_sample_s: now_s,
-            slots,
-            repeated,
-        })
+        Ok(IrFrame { t_sample_s: now_s, slots, repeated })
     }
 }
 
@@ -338,9 +296,7 @@ mod tests {
     use super::*;
 
     fn hex(s: &str) -> Vec<u8> {
-        s.split_whitespace()
-            .map(|b| u8::from_str_radix(b, 16).unwrap())
-            .collect()
+        s.split_whitespace().map(|b| u8::from_str_radix(b, 16).unwrap()).collect()
     }
 
     #[test]
@@ -349,30 +305,9 @@ mod tests {
         let mut data = [0u8; 12];
         data.copy_from_slice(&raw[1..13]);
         let s = decode_extended(&data);
-        assert_eq!(
-            s[0],
-            Some(Blob {
-                u_px: 812,
-                v_px: 301,
-                size: 3
-            })
-        );
-        assert_eq!(
-            s[1],
-            Some(Blob {
-                u_px: 105,
-                v_px: 690,
-                size: 2
-            })
-        );
-        assert_eq!(
-            s[2],
-            Some(Blob {
-                u_px: 511,
-                v_px: 384,
-                size: 5
-            })
-        );
+        assert_eq!(s[0], Some(Blob { u_px: 812, v_px: 301, size: 3 }));
+        assert_eq!(s[1], Some(Blob { u_px: 105, v_px: 690, size: 2 }));
+        assert_eq!(s[2], Some(Blob { u_px: 511, v_px: 384, size: 5 }));
         assert_eq!(s[3], None);
         assert_eq!(encode_extended(&s), data);
     }
@@ -387,15 +322,10 @@ mod tests {
 
     #[test]
     fn presets_satisfy_the_gain_constraint() {
-        for s in [
-            "wii1", "wii2", "wii3", "wii4", "wii5", "marcan", "inio", "kestrel",
-        ] {
+        for s in ["wii1", "wii2", "wii3", "wii4", "wii5", "marcan", "inio", "kestrel"] {
             Sensitivity::from_name(s).unwrap().validate().unwrap();
         }
-        let bad = Sensitivity::Custom {
-            block1: [0, 0, 0, 0, 0, 0, 0x90, 0, 0x40],
-            block2: [0x41, 0],
-        };
+        let bad = Sensitivity::Custom { block1: [0, 0, 0, 0, 0, 0, 0x90, 0, 0x40], block2: [0x41, 0] };
         assert!(bad.validate().is_err());
         assert!(Sensitivity::WiiLevel(6).validate().is_err());
     }

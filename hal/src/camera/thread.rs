@@ -51,48 +51,42 @@ impl CameraThread {
         let stats = Arc::new(CameraStats::default());
         let (stop_t, stats_t) = (stop.clone(), stats.clone());
         let period = Duration::from_secs_f64(1.0 / rate_hz);
-        let join = std::thread::Builder::new()
-            .name("irland-camera".into())
-            .spawn(move || {
-                let mut deadline = Instant::now();
-                while !stop_t.load(Ordering::Relaxed) {
-                    let before = Instant::now();
-                    let result = camera.read_frame(before.duration_since(origin).as_secs_f64());
-                    let after = Instant::now();
-                    stats_t.polls.fetch_add(1, Ordering::Relaxed);
-                    let event = match result {
-                        Ok(mut frame) => {
-                            let mid = before + (after - before) / 2;
-                            frame.t_sample_s = mid.duration_since(origin).as_secs_f64();
-                            CameraEvent::Frame(frame)
-                        }
-                        Err(e) => {
-                            stats_t.errors.fetch_add(1, Ordering::Relaxed);
-                            CameraEvent::Error(e.to_string())
-                        }
-                    };
-                    match tx.try_send(event) {
-                        Ok(()) => {}
-                        Err(mpsc::error::TrySendError::Full(_)) => {
-                            stats_t.dropped.fetch_add(1, Ordering::Relaxed);
-                        }
-                        Err(mpsc::error::TrySendError::Closed(_)) => break,
+        let join = std::thread::Builder::new().name("irland-camera".into()).spawn(move || {
+            let mut deadline = Instant::now();
+            while !stop_t.load(Ordering::Relaxed) {
+                let before = Instant::now();
+                let result = camera.read_frame(before.duration_since(origin).as_secs_f64());
+                let after = Instant::now();
+                stats_t.polls.fetch_add(1, Ordering::Relaxed);
+                let event = match result {
+                    Ok(mut frame) => {
+                        let mid = before + (after - before) / 2;
+                        frame.t_sample_s = mid.duration_since(origin).as_secs_f64();
+                        CameraEvent::Frame(frame)
                     }
-                    deadline += period;
-                    let now = Instant::now();
-                    if deadline > now {
-                        std::thread::sleep(deadline - now);
-                    } else if now - deadline > period {
-                        // Overran by more than a period: re-anchor instead of bursting.
-                        deadline = now;
+                    Err(e) => {
+                        stats_t.errors.fetch_add(1, Ordering::Relaxed);
+                        CameraEvent::Error(e.to_string())
                     }
+                };
+                match tx.try_send(event) {
+                    Ok(()) => {}
+                    Err(mpsc::error::TrySendError::Full(_)) => {
+                        stats_t.dropped.fetch_add(1, Ordering::Relaxed);
+                    }
+                    Err(mpsc::error::TrySendError::Closed(_)) => break,
                 }
-            })?;
-        Ok(CameraThread {
-            stop,
-            stats,
-            join: Some(join),
-        })
+                deadline += period;
+                let now = Instant::now();
+                if deadline > now {
+                    std::thread::sleep(deadline - now);
+                } else if now - deadline > period {
+                    // Overran by more than a period: re-anchor instead of bursting.
+                    deadline = now;
+                }
+            }
+        })?;
+        Ok(CameraThread { stop, stats, join: Some(join) })
     }
 
     /// Stops the thread and waits for it.
@@ -114,10 +108,5 @@ pub fn open_linux(
     linux_embedded_hal::i2cdev::linux::LinuxI2CError,
 > {
     let bus = linux_embedded_hal::I2cdev::new(path)?;
-    Ok(super::pixart::PixArt::new(
-        bus,
-        linux_embedded_hal::Delay,
-        sensitivity,
-        flips,
-    ))
+    Ok(super::pixart::PixArt::new(bus, linux_embedded_hal::Delay, sensitivity, flips))
 }

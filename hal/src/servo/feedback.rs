@@ -32,8 +32,7 @@ const VOLTS_PER_LSB: f64 = 4.096 / 32768.0;
 impl<I2C: I2c> Ads1115Feedback<I2C> {
     pub fn new(i2c: I2C, pan: PotCalibration, tilt: PotCalibration) -> Result<Self, ServoError> {
         let mut adc = Ads1x1x::new_ads1115(i2c, TargetAddr::default());
-        adc.set_full_scale_range(FullScaleRange::Within4_096V)
-            .map_err(|e| ServoError::Feedback(format!("{e:?}")))?;
+        adc.set_full_scale_range(FullScaleRange::Within4_096V).map_err(|e| ServoError::Feedback(format!("{e:?}")))?;
         Ok(Ads1115Feedback { adc, pan, tilt })
     }
 }
@@ -43,14 +42,11 @@ where
     I2C::Error: core::fmt::Debug,
 {
     fn read(&mut self, _commanded: (f64, f64), _now_s: Seconds) -> Result<(f64, f64), ServoError> {
-        let a0 = nb::block!(self.adc.read(channel::SingleA0))
-            .map_err(|e| ServoError::Feedback(format!("AIN0: {e:?}")))?;
-        let a1 = nb::block!(self.adc.read(channel::SingleA1))
-            .map_err(|e| ServoError::Feedback(format!("AIN1: {e:?}")))?;
-        Ok((
-            self.pan.angle_rad(a0 as f64 * VOLTS_PER_LSB),
-            self.tilt.angle_rad(a1 as f64 * VOLTS_PER_LSB),
-        ))
+        let a0 =
+            nb::block!(self.adc.read(channel::SingleA0)).map_err(|e| ServoError::Feedback(format!("AIN0: {e:?}")))?;
+        let a1 =
+            nb::block!(self.adc.read(channel::SingleA1)).map_err(|e| ServoError::Feedback(format!("AIN1: {e:?}")))?;
+        Ok((self.pan.angle_rad(a0 as f64 * VOLTS_PER_LSB), self.tilt.angle_rad(a1 as f64 * VOLTS_PER_LSB)))
     }
 }
 
@@ -64,10 +60,7 @@ pub struct ModelFeedback {
 impl ModelFeedback {
     /// 15 ms: the short lag of a hobby servo after its slew limit.
     pub fn new(time_constant_s: f64) -> Self {
-        ModelFeedback {
-            time_constant_s,
-            state: None,
-        }
+        ModelFeedback { time_constant_s, state: None }
     }
 }
 
@@ -122,10 +115,7 @@ mod tests {
             Transaction::write_read(addr, vec![0x00], vec![0x20, 0x00]),
         ];
         let mut i2c = Mock::new(&expectations);
-        let cal = PotCalibration {
-            volts_at_neutral: 1.65,
-            deg_per_volt: 60.0,
-        };
+        let cal = PotCalibration { volts_at_neutral: 1.65, deg_per_volt: 60.0 };
         let mut fb = Ads1115Feedback::new(i2c.clone(), cal, cal).unwrap();
         let (pan, tilt) = fb.read((0.0, 0.0), 0.0).unwrap();
         // 0x4000 = 2.048 V, 0x2000 = 1.024 V

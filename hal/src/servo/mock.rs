@@ -57,19 +57,8 @@ pub struct MockPwm {
 
 impl MockServos {
     /// `slew_dps`: physical speed (SG90: ~600 °/s); `noise_deg`: pot noise 1σ.
-    pub fn new(
-        pan: ServoCalibration,
-        tilt: ServoCalibration,
-        slew_dps: f64,
-        noise_deg: f64,
-        seed: u64,
-    ) -> Self {
-        let axis = |cal| Axis {
-            cal,
-            target_rad: 0.0,
-            angle_rad: 0.0,
-            enabled: false,
-        };
+    pub fn new(pan: ServoCalibration, tilt: ServoCalibration, slew_dps: f64, noise_deg: f64, seed: u64) -> Self {
+        let axis = |cal| Axis { cal, target_rad: 0.0, angle_rad: 0.0, enabled: false };
         MockServos {
             state: Arc::new(Mutex::new(State {
                 axes: [axis(pan), axis(tilt)],
@@ -82,10 +71,7 @@ impl MockServos {
     }
 
     pub fn output(&self, axis: usize) -> MockPwm {
-        MockPwm {
-            state: self.state.clone(),
-            axis,
-        }
+        MockPwm { state: self.state.clone(), axis }
     }
 
     /// True angles (pan, tilt) at `now_s`, without noise.
@@ -136,12 +122,7 @@ mod tests {
     fn follows_at_the_slew_rate_and_reads_back() {
         let cal = ServoCalibration::default();
         let mock = MockServos::new(cal, cal, 600.0, 0.0, 1);
-        let mut pt = ServoPanTilt::new(
-            (mock.output(0), cal),
-            (mock.output(1), cal),
-            mock.clone(),
-            (0.0, 0.0),
-        );
+        let mut pt = ServoPanTilt::new((mock.output(0), cal), (mock.output(1), cal), mock.clone(), (0.0, 0.0));
         pt.safe_pose(0.0).unwrap();
         // Commanded slew limit 400 °/s: after 0.1 s at most 40° commanded.
         for i in 1..=10 {
@@ -150,11 +131,7 @@ mod tests {
             pt.command(1.0, 0.0, t).unwrap();
         }
         let (pan, _) = mock.true_angles(0.2);
-        assert!(
-            (pan - 40f64.to_radians()).abs() < 0.02,
-            "{}",
-            pan.to_degrees()
-        );
+        assert!((pan - 40f64.to_radians()).abs() < 0.02, "{}", pan.to_degrees());
         let m = pt.measured(0.2).unwrap();
         assert!((m.pan_rad - pan).abs() < 1e-9);
     }

@@ -51,18 +51,13 @@ impl ServoCalibration {
     /// Pulse width for an angle, clamped to the calibrated range.
     pub fn pulse_for(&self, angle_rad: f64) -> Duration {
         let us = self.pulse_neutral_us + self.sign() * angle_rad.to_degrees() / self.deg_per_us;
-        let us = if us.is_finite() {
-            us
-        } else {
-            self.pulse_neutral_us
-        };
+        let us = if us.is_finite() { us } else { self.pulse_neutral_us };
         Duration::from_secs_f64(us.clamp(self.pulse_min_us, self.pulse_max_us) * 1e-6)
     }
 
     /// Angle that a pulse width commands.
     pub fn angle_for(&self, pulse: Duration) -> f64 {
-        (self.sign() * (pulse.as_secs_f64() * 1e6 - self.pulse_neutral_us) * self.deg_per_us)
-            .to_radians()
+        (self.sign() * (pulse.as_secs_f64() * 1e6 - self.pulse_neutral_us) * self.deg_per_us).to_radians()
     }
 
     /// Angle range reachable within the pulse limits, radians.
@@ -73,13 +68,10 @@ impl ServoCalibration {
     }
 
     pub fn validate(&self) -> Result<(), &'static str> {
-        if !(self.pulse_min_us < self.pulse_neutral_us && self.pulse_neutral_us < self.pulse_max_us)
-        {
+        if !(self.pulse_min_us < self.pulse_neutral_us && self.pulse_neutral_us < self.pulse_max_us) {
             return Err("pulses must satisfy pulse_min_us < pulse_neutral_us < pulse_max_us");
         }
-        if !(500.0..=2500.0).contains(&self.pulse_min_us)
-            || !(500.0..=2500.0).contains(&self.pulse_max_us)
-        {
+        if !(500.0..=2500.0).contains(&self.pulse_min_us) || !(500.0..=2500.0).contains(&self.pulse_max_us) {
             return Err("servo pulses must lie within 500–2500 µs");
         }
         if !(self.deg_per_us > 0.0 && self.max_slew_dps > 0.0) {
@@ -150,14 +142,7 @@ impl<P: PwmOutput, F: AngleFeedback> ServoPanTilt<P, F> {
         feedback: F,
         safe_pose_rad: (f64, f64),
     ) -> Self {
-        ServoPanTilt {
-            pan,
-            tilt,
-            feedback,
-            commanded: safe_pose_rad,
-            last_command_s: None,
-            safe: safe_pose_rad,
-        }
+        ServoPanTilt { pan, tilt, feedback, commanded: safe_pose_rad, last_command_s: None, safe: safe_pose_rad }
     }
 
     fn slew(from: f64, to: f64, max_step: f64) -> f64 {
@@ -173,21 +158,11 @@ impl<P: PwmOutput, F: AngleFeedback> ServoPanTilt<P, F> {
 
 impl<P: PwmOutput, F: AngleFeedback> PanTilt for ServoPanTilt<P, F> {
     fn command(&mut self, pan_rad: f64, tilt_rad: f64, now_s: Seconds) -> Result<(), ServoError> {
-        let dt = self
-            .last_command_s
-            .map_or(0.0, |t| (now_s - t).clamp(0.0, 0.1));
+        let dt = self.last_command_s.map_or(0.0, |t| (now_s - t).clamp(0.0, 0.1));
         self.last_command_s = Some(now_s);
         let (pr, tr) = (self.pan.1.range_rad(), self.tilt.1.range_rad());
-        let pan = Self::slew(
-            self.commanded.0,
-            pan_rad.clamp(pr.0, pr.1),
-            self.pan.1.max_slew_dps.to_radians() * dt,
-        );
-        let tilt = Self::slew(
-            self.commanded.1,
-            tilt_rad.clamp(tr.0, tr.1),
-            self.tilt.1.max_slew_dps.to_radians() * dt,
-        );
+        let pan = Self::slew(self.commanded.0, pan_rad.clamp(pr.0, pr.1), self.pan.1.max_slew_dps.to_radians() * dt);
+        let tilt = Self::slew(self.commanded.1, tilt_rad.clamp(tr.0, tr.1), self.tilt.1.max_slew_dps.to_radians() * dt);
         if !(pan.is_finite() && tilt.is_finite()) {
             return Ok(());
         }
@@ -198,11 +173,7 @@ impl<P: PwmOutput, F: AngleFeedback> PanTilt for ServoPanTilt<P, F> {
 
     fn measured(&mut self, now_s: Seconds) -> Result<ServoAngles, ServoError> {
         let (pan_rad, tilt_rad) = self.feedback.read(self.commanded, now_s)?;
-        Ok(ServoAngles {
-            t_sample_s: now_s,
-            pan_rad,
-            tilt_rad,
-        })
+        Ok(ServoAngles { t_sample_s: now_s, pan_rad, tilt_rad })
     }
 
     fn safe_pose(&mut self, now_s: Seconds) -> Result<(), ServoError> {
@@ -225,16 +196,8 @@ mod tests {
         assert!((c.angle_for(p) - 30f64.to_radians()).abs() < 1e-5);
         assert_eq!(c.pulse_for(10.0), Duration::from_micros(2000));
         assert_eq!(c.pulse_for(f64::NAN), Duration::from_micros(1500));
-        let r = ServoCalibration {
-            reversed: true,
-            ..c
-        };
+        let r = ServoCalibration { reversed: true, ..c };
         assert!(r.pulse_for(0.2) < Duration::from_micros(1500));
-        assert!(ServoCalibration {
-            pulse_min_us: 1600.0,
-            ..c
-        }
-        .validate()
-        .is_err());
+        assert!(ServoCalibration { pulse_min_us: 1600.0, ..c }.validate().is_err());
     }
 }

@@ -21,10 +21,7 @@ impl SysfsPwm {
         let chip_dir = root.join(format!("pwmchip{chip}"));
         let dir = chip_dir.join(format!("pwm{channel}"));
         let name = dir.display().to_string();
-        let err = |source| ServoError::Pwm {
-            channel: name.clone(),
-            source,
-        };
+        let err = |source| ServoError::Pwm { channel: name.clone(), source };
         if !dir.exists() {
             fs::write(chip_dir.join("export"), channel.to_string()).map_err(err)?;
             // The kernel creates the directory asynchronously; udev then fixes permissions.
@@ -41,10 +38,8 @@ impl SysfsPwm {
     }
 
     fn write(&mut self, attr: &str, value: u64) -> Result<(), ServoError> {
-        fs::write(self.dir.join(attr), value.to_string()).map_err(|source| ServoError::Pwm {
-            channel: format!("{}/{attr}", self.name),
-            source,
-        })
+        fs::write(self.dir.join(attr), value.to_string())
+            .map_err(|source| ServoError::Pwm { channel: format!("{}/{attr}", self.name), source })
     }
 }
 
@@ -74,24 +69,13 @@ impl RppalPwm {
             _ => {
                 return Err(ServoError::Pwm {
                     channel: format!("rppal pwm{channel}"),
-                    source: std::io::Error::new(
-                        std::io::ErrorKind::InvalidInput,
-                        "channel must be 0–3",
-                    ),
+                    source: std::io::Error::new(std::io::ErrorKind::InvalidInput, "channel must be 0–3"),
                 })
             }
         };
-        let pwm = rppal::pwm::Pwm::with_period(
-            ch,
-            SERVO_PERIOD,
-            initial,
-            rppal::pwm::Polarity::Normal,
-            true,
-        )
-        .map_err(|e| ServoError::Pwm {
-            channel: format!("rppal pwm{channel}"),
-            source: std::io::Error::other(e),
-        })?;
+        let pwm = rppal::pwm::Pwm::with_period(ch, SERVO_PERIOD, initial, rppal::pwm::Polarity::Normal, true).map_err(
+            |e| ServoError::Pwm { channel: format!("rppal pwm{channel}"), source: std::io::Error::other(e) },
+        )?;
         Ok(RppalPwm { pwm })
     }
 }
@@ -100,17 +84,11 @@ impl PwmOutput for RppalPwm {
     fn set_pulse(&mut self, pulse: Duration) -> Result<(), ServoError> {
         self.pwm
             .set_pulse_width(pulse)
-            .map_err(|e| ServoError::Pwm {
-                channel: "rppal".into(),
-                source: std::io::Error::other(e),
-            })
+            .map_err(|e| ServoError::Pwm { channel: "rppal".into(), source: std::io::Error::other(e) })
     }
 
     fn disable(&mut self) -> Result<(), ServoError> {
-        self.pwm.disable().map_err(|e| ServoError::Pwm {
-            channel: "rppal".into(),
-            source: std::io::Error::other(e),
-        })
+        self.pwm.disable().map_err(|e| ServoError::Pwm { channel: "rppal".into(), source: std::io::Error::other(e) })
     }
 }
 
@@ -129,10 +107,7 @@ mod tests {
         let mut p = SysfsPwm::open(root.path(), 0, 1).unwrap();
         p.set_pulse(Duration::from_micros(1500)).unwrap();
         assert_eq!(fs::read_to_string(chan.join("period")).unwrap(), "20000000");
-        assert_eq!(
-            fs::read_to_string(chan.join("duty_cycle")).unwrap(),
-            "1500000"
-        );
+        assert_eq!(fs::read_to_string(chan.join("duty_cycle")).unwrap(), "1500000");
         assert_eq!(fs::read_to_string(chan.join("enable")).unwrap(), "1");
         p.disable().unwrap();
         assert_eq!(fs::read_to_string(chan.join("enable")).unwrap(), "0");

@@ -1,0 +1,26 @@
+//! The command-line interface: one module per subcommand; `main.rs` only parses and
+//! dispatches.
+
+pub mod estimate;
+pub mod sim;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "irland",
+    version,
+    about = "Take-off, tracking and landing of a UAV on a moving carrier, guided by a PixArt IR camera"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Monte-Carlo flights in simulated time.
+    Sim(sim::SimArgs),
+    /// Run the pose estimator over recorded raw frames.
+    Estimate(estimate::EstimateArgs),
+}

@@ -1,0 +1,79 @@
+//! `irland sim`: Monte-Carlo flights with the paper's table layout.
+
+use std::io::{IsTerminal, Write};
+use std::path::PathBuf;
+
+use anyhow::Context;
+
+use crate::control::ControlConfig;
+use crate::estimate::Method;
+use crate::sim::montecarlo;
+use crate::sim::scenario::Scenario;
+use crate::stack::StackConfig;
+
+#[derive(Debug, clap::Args)]
+pub struct SimArgs {
+    /// Built-in scenario (circle-cw, circle-ccw, rotate-cw, rotate-ccw) or a TOML file.
+    #[arg(long, default_value = "circle-cw")]
+    pub scenario: String,
+    #[arg(long, default_value_t = 200)]
+    pub flights: usize,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// `paper` also flies the paper's pure feedback (no feed-forward).
+    #[arg(long, value_enum, default_value_t = Method::Refined)]
+    pub estimator: Method,
+    /// Write the summary as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write one CSV log per flight into this folder.
+    #[arg(long)]
+    pub log_dir: Option<PathBuf>,
+}
+
+pub fn run(args: &SimArgs) -> anyhow::Result<()> {
+    let scenario = Scenario::load(&args.scenario)?;
+    if args.flights == 0 {
+        anyhow::bail!("--flights must be at least 1");
+    }
+    let mut cfg = StackConfig::default();
+    cfg.estimator.method = args.estimator;
+    cfg.estimator.pixel_sigma_px = scenario.camera.pixel_noise_px.max(0.3);
+    if args.estimator == Method::Paper {
+        cfg.control = ControlConfig::paper();
+    }
+    let tty = std::io::stderr().is_terminal();
+    let total = args.flights;
+    let step = (total / 20).max(1);
+    let progress = move |done: usize, ok: usize| {
+        if tty {
+            eprint!("\r{done}/{total} flights, {ok} succeeded");
+            let _ = std::io::stderr().flush();
+        } else if done % step == 0 || done == total {
+            eprintln!("{done}/{total} flights, {ok} succeeded");
+        }
+    };
+    let (summary, results) = montecarlo::run(&scenario, &cfg, args.flights, args.seed, &progress);
+    if tty {
+        eprintln!();
+    }
+    print!("{}", montecarlo::table(&summary));
+    if let Some(path) = &args.json {
+        let text = serde_json::to_string_pretty(&summary)?;
+        std::fs::write(path, text + "\n").with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Some(dir) = &args.log_dir {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        for (i, r) in results.iter().enumerate() {
+            let r = crate::sim::flight::run_flight(
+                &scenario,
+                &cfg,
+                r.seed,
+                crate::sim::flight::FlightOptions { record: true, ..Default::default() },
+            );
+            let path = dir.join(format!("flight-{i:04}.csv"));
+            crate::sim::flight::write_log(&path, &r.log).with_context(|| format!("writing {}", path.display()))?;
+        }
+    }
+    Ok(())
+}
