@@ -16,11 +16,14 @@ fn main() {
         r.failure,
         r.touchdown
     );
+    for c in &r.contacts {
+        println!("contact {c:?}");
+    }
     for tr in &r.transitions {
         println!("{:7.3} {} -> {}: {}", tr.0, tr.1, tr.2, tr.3);
     }
     for (i, row) in r.log.iter().enumerate() {
-        if i % 10 == 0 && (row.state == "landing" || row.state == "approach") {
+        if row.state == "tracking" && i % 25 == 0 {
             println!("{:6.2} {:10} true ({:+.3},{:+.3},{:+.3}) yaw {:+.2} est ({:+.3},{:+.3},{:+.3}) set ({:+.3},{:+.3},{:+.3}) thr {} pan {:+.2} tilt {:+.2}",
                 row.t_s, row.state, row.true_x_m, row.true_y_m, row.true_z_m, row.true_yaw_rad, row.est_x_m, row.est_y_m, row.est_z_m, row.set_x_m, row.set_y_m, row.set_z_m, row.thrust, row.pan_rad, row.tilt_rad);
         }

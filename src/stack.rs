@@ -12,7 +12,7 @@ use crate::control::pan_tilt::{PanTiltConfig, PanTiltController};
 use crate::control::safety::{CommandClamp, SafetyConfig};
 use crate::control::{ControlConfig, ControlInput, FlightController};
 use crate::estimate::identify::Spot;
-use crate::estimate::motion::{MotionFilter, MotionFilterConfig, MotionState};
+use crate::estimate::motion::{frame_acceleration, MotionFilter, MotionFilterConfig, MotionState, TurnRateFilter};
 use crate::estimate::{Estimate, EstimateError, Estimator, EstimatorConfig, Observation};
 use crate::mission::{Command, Flight, Mission, MissionConfig, MissionInput, State, Transition};
 
@@ -56,6 +56,8 @@ pub struct FrameInput {
     pub tilt_rad: f64,
     /// IMU roll and pitch, if fresh.
     pub attitude_rad: Option<(f64, f64)>,
+    /// IMU heading (inertial, counter-clockwise), if fresh.
+    pub imu_heading_rad: Option<f64>,
 }
 
 /// The autopilot's state as telemetry reports it.
@@ -94,6 +96,7 @@ pub struct FlightStack {
     clamp: CommandClamp,
     last_valid: Option<(f64, Estimate)>,
     last_command: CtrlInput,
+    turn_rate: TurnRateFilter,
 }
 
 impl FlightStack {
@@ -107,6 +110,7 @@ impl FlightStack {
             clamp: CommandClamp::new(cfg.safety),
             last_valid: None,
             last_command: CtrlInput::default(),
+            turn_rate: TurnRateFilter::default(),
             cfg,
         }
     }
@@ -159,11 +163,20 @@ impl FlightStack {
             attitude_rad: frame.attitude_rad,
         };
         let estimate = self.estimator.estimate(&obs);
-        let accel = self.own_accel(frame.attitude_rad);
+        let mut accel = self.own_accel(frame.attitude_rad);
+        if self.cfg.control.feed_forward {
+            if let Some(m) = self.motion.predict_to(frame.t_sample_s, accel) {
+                accel += frame_acceleration(self.turn_rate.rate_rps(), &m.position_m, &m.velocity_mps);
+            }
+        }
         if let Ok(e) = &estimate {
             if !frame.repeated {
                 if self.motion.update(frame.t_sample_s, e.position_m, e.position_std_m, accel) {
                     self.last_valid = Some((frame.t_sample_s, *e));
+                    if let Some(h) = frame.imu_heading_rad {
+                        // Carrier heading = UAV inertial heading − UAV yaw in the pattern frame.
+                        self.turn_rate.update(frame.t_sample_s, h - e.yaw_rad);
+                    }
                 }
             } else if self.last_valid.is_none() {
                 self.last_valid = Some((frame.t_sample_s, *e));
@@ -195,14 +208,22 @@ impl FlightStack {
         });
         if matches!(out.flight, Flight::Off) {
             self.motion.reset();
+            self.turn_rate.reset();
             self.last_valid = fresh;
         }
         let yaw = self.last_valid.map(|(_, e)| e.yaw_rad);
         let skid = position.map(|p| self.cfg.mission.skid_height_m(p.z));
         let adapt = matches!(out.state, State::Departure | State::Tracking | State::Approach)
             || (out.state == State::Start && skid.is_some_and(|h| h > 0.05));
-        let raw =
-            self.controller.step(&ControlInput { now_s, motion, yaw_rad: yaw, adapt_hover: adapt, flight: out.flight });
+        let turn_rate = if self.cfg.control.feed_forward { self.turn_rate.rate_rps() } else { 0.0 };
+        let raw = self.controller.step(&ControlInput {
+            now_s,
+            motion,
+            yaw_rad: yaw,
+            carrier_turn_rate_rps: turn_rate,
+            adapt_hover: adapt,
+            flight: out.flight,
+        });
         let request = match out.flight {
             Flight::Off | Flight::Release => {
                 self.clamp.reset();

@@ -13,7 +13,7 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use crate::estimate::geometry::wrap_angle;
-use crate::estimate::motion::MotionState;
+use crate::estimate::motion::{frame_acceleration, MotionState};
 use crate::mission::Flight;
 use pid::{Pid, PidGains};
 use safety::STICK_PER_DEG;
@@ -120,6 +120,9 @@ pub struct ControlInput {
     pub motion: Option<MotionState>,
     /// UAV yaw in the pattern frame.
     pub yaw_rad: Option<f64>,
+    /// The carrier's turn rate (yaw feed-forward: keeping the nose on a turning pattern
+    /// means turning with it).
+    pub carrier_turn_rate_rps: f64,
     /// The mission is airborne and above the deck (hover thrust may adapt).
     pub adapt_hover: bool,
     pub flight: Flight,
@@ -192,7 +195,7 @@ impl FlightController {
         match inp.flight {
             Flight::Position { setpoint, velocity, thrust_scale } => match (inp.motion, inp.yaw_rad) {
                 (Some(m), Some(yaw)) => {
-                    self.position(&m, yaw, (setpoint, velocity), thrust_scale, inp.adapt_hover, now)
+                    self.position(&m, yaw, (setpoint, velocity), thrust_scale, inp.adapt_hover, inp.carrier_turn_rate_rps, now)
                 }
                 _ => self.level(0.0),
             },
@@ -215,6 +218,7 @@ impl FlightController {
         (sp, sp_vel): (Vector3<f64>, Vector3<f64>),
         thrust_scale: f64,
         adapt: bool,
+        turn_rate_rps: f64,
         now: f64,
     ) -> CtrlInput {
         let e = sp - m.position_m;
@@ -222,7 +226,8 @@ impl FlightController {
         let rate = |i: usize| ff.then_some(sp_vel[i] - m.velocity_mps[i]);
         let mut a = Vector3::new(self.pid_x.step(e.x, rate(0), now), self.pid_y.step(e.y, rate(1), now), 0.0);
         if ff {
-            a -= m.carrier_accel_mps2;
+            // The UAV must supply what the turning, moving carrier takes away.
+            a -= m.carrier_accel_mps2 + frame_acceleration(turn_rate_rps, &m.position_m, &m.velocity_mps);
         }
         // Pattern-frame acceleration → body forward/right → tilt angles.
         let (s, c) = yaw.sin_cos();
@@ -243,7 +248,7 @@ impl FlightController {
 
         // Keep the nose on the pattern: the wanted yaw is the bearing of P.
         let want = m.position_m.y.atan2(m.position_m.x);
-        let yaw_rate = self.pid_yaw.step(wrap_angle(want - yaw), None, now);
+        let yaw_rate = turn_rate_rps + self.pid_yaw.step(wrap_angle(want - yaw), None, now);
         self.sticks(pitch.to_degrees(), roll.to_degrees(), yaw_rate.to_degrees(), thrust)
     }
 }
@@ -268,6 +273,7 @@ mod tests {
             now_s: 0.0,
             motion: Some(state(Vector3::new(1.5, 0.0, 0.2))),
             yaw_rad: Some(0.0),
+            carrier_turn_rate_rps: 0.0,
             adapt_hover: true,
             flight: Flight::Position {
                 setpoint: Vector3::new(1.2, 0.0, 0.2),
@@ -288,6 +294,7 @@ mod tests {
             now_s: 0.0,
             motion: Some(state(Vector3::new(1.2, -0.2, 0.1))),
             yaw_rad: Some(0.0),
+            carrier_turn_rate_rps: 0.0,
             adapt_hover: true,
             flight: Flight::Position {
                 setpoint: Vector3::new(1.2, 0.0, 0.2),
@@ -313,7 +320,14 @@ mod tests {
     #[test]
     fn off_resets_and_commands_nothing() {
         let mut c = FlightController::new(ControlConfig::default());
-        let inp = ControlInput { now_s: 0.0, motion: None, yaw_rad: None, adapt_hover: false, flight: Flight::Off };
+        let inp = ControlInput {
+            now_s: 0.0,
+            motion: None,
+            yaw_rad: None,
+            carrier_turn_rate_rps: 0.0,
+            adapt_hover: false,
+            flight: Flight::Off,
+        };
         assert_eq!(c.step(&inp), CtrlInput::default());
     }
 }

@@ -208,3 +208,86 @@ mod tests {
         assert!((s.position_m.x - 1.0).abs() < 0.01);
     }
 }
+
+/// Turn rate of the carrier from the UAV's inertial heading (IMU) minus its yaw relative
+/// to the pattern: an α–β filter on the carrier's heading, fused at sample times.
+#[derive(Debug, Clone, Default)]
+pub struct TurnRateFilter {
+    state: Option<(f64, f64, f64)>, // (t, heading, rate)
+}
+
+impl TurnRateFilter {
+    /// Gains of the α–β filter per update (at ~200 Hz).
+    const ALPHA: f64 = 0.05;
+    const BETA: f64 = 0.002;
+
+    pub fn reset(&mut self) {
+        self.state = None;
+    }
+
+    /// Fuses one carrier-heading sample (radians, any wrap) taken at `t_s`.
+    pub fn update(&mut self, t_s: f64, heading_rad: f64) {
+        if !heading_rad.is_finite() {
+            return;
+        }
+        self.state = Some(match self.state {
+            None => (t_s, heading_rad, 0.0),
+            Some((t0, h0, r0)) => {
+                let dt = t_s - t0;
+                if !(dt > 0.0) || dt > 0.5 {
+                    (t_s, heading_rad, if dt > 0.5 { 0.0 } else { r0 })
+                } else {
+                    let predicted = h0 + r0 * dt;
+                    let innovation = crate::estimate::geometry::wrap_angle(heading_rad - predicted);
+                    (t_s, predicted + Self::ALPHA * innovation, r0 + Self::BETA / dt * innovation)
+                }
+            }
+        });
+    }
+
+    /// Estimated turn rate, rad/s (counter-clockwise positive).
+    pub fn rate_rps(&self) -> f64 {
+        self.state.map_or(0.0, |s| s.2)
+    }
+}
+
+#[cfg(test)]
+mod turn_rate_tests {
+    use super::*;
+
+    #[test]
+    fn follows_a_steady_turn_across_the_wrap() {
+        let mut f = TurnRateFilter::default();
+        let rate = 50f64.to_radians();
+        for i in 0..2000 {
+            let t = i as f64 * 0.005;
+            f.update(t, crate::estimate::geometry::wrap_angle(rate * t));
+        }
+        assert!((f.rate_rps() - rate).abs() < 0.01, "{}", f.rate_rps());
+    }
+}
+
+/// Apparent acceleration in the pattern frame of a body at `p` moving at `v` while the
+/// frame turns at `turn_rate_rps` about z: centrifugal w²·p plus Coriolis −2ω×v.
+/// What remains for the filter's carrier term is the pattern origin's own acceleration,
+/// which is constant in a steady turn.
+pub fn frame_acceleration(turn_rate_rps: f64, p: &Vector3<f64>, v: &Vector3<f64>) -> Vector3<f64> {
+    let w = turn_rate_rps;
+    Vector3::new(w * w * p.x + 2.0 * w * v.y, w * w * p.y - 2.0 * w * v.x, 0.0)
+}
+
+#[cfg(test)]
+mod frame_tests {
+    use super::*;
+
+    #[test]
+    fn a_body_at_rest_in_the_world_circles_in_a_turning_frame() {
+        // In a frame turning at w, a world-fixed point at radius r moves at v = −ω×p and
+        // accelerates centripetally: w²p (centrifugal) − 2ω×v = w²p − 2w²p = −w²p.
+        let w = 0.5;
+        let p = Vector3::new(1.0, 0.0, 0.0);
+        let v = Vector3::new(0.0, -w * 1.0, 0.0);
+        let a = frame_acceleration(w, &p, &v);
+        assert!((a - Vector3::new(-w * w, 0.0, 0.0)).norm() < 1e-12, "{a:?}");
+    }
+}

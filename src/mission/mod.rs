@@ -476,10 +476,11 @@ impl Mission {
                         self.start_ramp(self.hold, lift);
                     }
                     let (sp, vel) = self.ramp_step(now, lift);
-                    let lifted = seen.is_some_and(|p| cfg.skid_height_m(p.z) > 0.5 * cfg.takeoff_height_m);
+                    // Depart once the climb is nearly done, so that the UAV leaves the deck's
+                    // ground effect upwards before it moves sideways.
+                    let lifted = seen.is_some_and(|p| cfg.skid_height_m(p.z) > 0.8 * cfg.takeoff_height_m);
                     if lifted {
-                        let from = seen.unwrap_or(sp);
-                        self.start_ramp(from, cfg.tracking_position());
+                        self.start_ramp(lift, cfg.tracking_position());
                         transition = self.go(State::Departure, now, "lifted off the deck");
                     } else if now - self.entered_s > cfg.start_timeout_s {
                         self.stopping = true;

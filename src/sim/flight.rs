@@ -66,6 +66,8 @@ pub struct FlightResult {
     pub control: PhaseAccs,
     pub estimation: PhaseAccs,
     pub touchdown: Option<Contact>,
+    /// Every time the skids met a surface.
+    pub contacts: Vec<Contact>,
     pub sim_time_s: f64,
     pub transitions: Vec<(f64, State, State, String)>,
     pub log: Vec<LogRow>,
@@ -114,6 +116,7 @@ pub fn run_flight(scenario: &Scenario, stack_cfg: &StackConfig, seed: u64, opts:
         control: PhaseAccs::default(),
         estimation: PhaseAccs::default(),
         touchdown: None,
+        contacts: Vec::new(),
         sim_time_s: 0.0,
         transitions: Vec::new(),
         log: Vec::new(),
@@ -165,7 +168,9 @@ pub fn run_flight(scenario: &Scenario, stack_cfg: &StackConfig, seed: u64, opts:
 
         if tick % poll_every == 0 {
             let measured = servos.measured(now).unwrap_or_default();
-            let attitude = telemetry.attitude_rad().filter(|_| now - telemetry.imu_t_s <= ATTITUDE_FRESH_S);
+            let fresh = now - telemetry.imu_t_s <= ATTITUDE_FRESH_S;
+            let attitude = telemetry.attitude_rad().filter(|_| fresh);
+            let heading = telemetry.heading_rad().filter(|_| fresh);
             let frame = match camera.read_frame(now) {
                 Ok(f) => FrameInput {
                     t_sample_s: f.t_sample_s,
@@ -174,6 +179,7 @@ pub fn run_flight(scenario: &Scenario, stack_cfg: &StackConfig, seed: u64, opts:
                     pan_rad: measured.pan_rad,
                     tilt_rad: measured.tilt_rad,
                     attitude_rad: attitude,
+                    imu_heading_rad: heading,
                 },
                 Err(_) => FrameInput {
                     t_sample_s: now,
@@ -182,6 +188,7 @@ pub fn run_flight(scenario: &Scenario, stack_cfg: &StackConfig, seed: u64, opts:
                     pan_rad: measured.pan_rad,
                     tilt_rad: measured.tilt_rad,
                     attitude_rad: attitude,
+                    imu_heading_rad: heading,
                 },
             };
             let vehicle = VehicleInput {
@@ -285,6 +292,7 @@ pub fn run_flight(scenario: &Scenario, stack_cfg: &StackConfig, seed: u64, opts:
         }
     }
     result.sim_time_s = world.now_s;
+    result.contacts = world.contacts.clone();
     result
 }
 

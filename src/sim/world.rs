@@ -112,7 +112,11 @@ pub struct World {
     /// Carrier at its fast (tracking) turn rate in the rotate scenario.
     pub carrier_fast: bool,
     pub now_s: f64,
+    lifted_at_s: f64,
 }
+
+/// Slower contacts right after lift-off are the skids still resting on the deck.
+const RESTING_SPEED_MPS: f64 = 0.02;
 
 impl World {
     /// Builds the world and its devices. The UAV sits on the pad facing the pattern.
@@ -162,6 +166,7 @@ impl World {
             contacts: Vec::new(),
             carrier_fast: false,
             now_s: 0.0,
+            lifted_at_s: 0.0,
         };
         (world, devices)
     }
@@ -207,6 +212,7 @@ impl World {
             self.quad.pitch_rad = 0.0;
             if lift > self.quad.weight_n() * 1.01 {
                 self.attached = None;
+                self.lifted_at_s = now;
             }
         } else {
             let wind = self.wind_mean_w + self.gust_w;
@@ -273,7 +279,14 @@ impl World {
         let p = self.carrier.world_to_pattern(&self.quad.position_w);
         let surface_v = self.carrier.velocity_of(&p);
         let vz = -(self.quad.velocity_w.z - surface_v.z);
-        if vz <= 0.0 && !self.contacts.is_empty() {
+        if vz <= 0.0 {
+            // Moving away from the surface (the moment of lift-off): no contact.
+            return;
+        }
+        if vz < RESTING_SPEED_MPS && self.contacts.is_empty() && self.now_s < 1e-9 + self.lifted_at_s + 0.1 {
+            // Settling back onto the skids within a hair of lifting off: still resting.
+            let p = self.carrier.world_to_pattern(&self.quad.position_w);
+            self.attached = Some((Vector3::new(p.x, p.y, p.z - h), self.truth().yaw_rad));
             return;
         }
         let pad = self.mission.landing_position();

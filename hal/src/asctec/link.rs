@@ -254,6 +254,12 @@ impl AutopilotTelemetry {
         })
     }
 
+    /// Heading from IMU_CALCDATA (0…360° counter-clockwise as the emulator reports it),
+    /// radians.
+    pub fn heading_rad(&self) -> Option<f64> {
+        self.imu.map(|i| (i.angle_yaw_mdeg as f64 / 1000.0).to_radians())
+    }
+
     pub fn battery_v(&self) -> Option<f64> {
         self.ll_status.map(|s: LlStatus| s.battery_voltage_1_mv as f64 / 1000.0)
     }
