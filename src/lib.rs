@@ -7,8 +7,10 @@
 //! the simulator), [`sim`] (the simulated world).
 
 pub mod cli;
+pub mod config;
 pub mod control;
 pub mod estimate;
 pub mod mission;
+pub mod record;
 pub mod sim;
 pub mod stack;

@@ -194,9 +194,15 @@ impl FlightController {
         let now = inp.now_s;
         match inp.flight {
             Flight::Position { setpoint, velocity, thrust_scale } => match (inp.motion, inp.yaw_rad) {
-                (Some(m), Some(yaw)) => {
-                    self.position(&m, yaw, (setpoint, velocity), thrust_scale, inp.adapt_hover, inp.carrier_turn_rate_rps, now)
-                }
+                (Some(m), Some(yaw)) => self.position(
+                    &m,
+                    yaw,
+                    (setpoint, velocity),
+                    thrust_scale,
+                    inp.adapt_hover,
+                    inp.carrier_turn_rate_rps,
+                    now,
+                ),
                 _ => self.level(0.0),
             },
             Flight::Level { thrust_offset } => self.level(thrust_offset),

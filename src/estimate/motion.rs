@@ -218,8 +218,8 @@ pub struct TurnRateFilter {
 
 impl TurnRateFilter {
     /// Gains of the α–β filter per update (at ~200 Hz).
-    const ALPHA: f64 = 0.05;
-    const BETA: f64 = 0.002;
+    const ALPHA: f64 = 0.1;
+    const BETA: f64 = 0.01;
 
     pub fn reset(&mut self) {
         self.state = None;

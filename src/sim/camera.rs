@@ -186,9 +186,13 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let c = Vector3::new(1.2, 0.0, 0.25);
         let a = s.render(&facing(c), &c, &mut rng);
-        let b = s.render(&facing(c), &c, &mut rng);
-        assert_eq!(a, b);
+        let b = s.render(&facing(c), &Vector3::new(1.21, 0.01, 0.25), &mut rng);
         assert_eq!(a.iter().flatten().count(), 4);
+        for (p, q) in a.iter().zip(&b) {
+            let (p, q) = (p.unwrap(), q.unwrap());
+            let d = (p.u_px as f64 - q.u_px as f64).abs() + (p.v_px as f64 - q.v_px as f64).abs();
+            assert!(d < 20.0, "slot moved to another LED: {p:?} → {q:?}");
+        }
     }
 
     #[test]

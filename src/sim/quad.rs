@@ -234,6 +234,7 @@ mod tests {
         let mut q = Quad::new(QuadParams::default(), BatteryParams::default(), 1.0);
         q.position_w.z = 2.0;
         let mut s = Sticks { motors_on: true, ..Sticks::default() };
+        q.rotor_frac = hover_stick(&q) as f64 / 4095.0; // rotors already spun up
         for _ in 0..2000 {
             s.thrust = hover_stick(&q);
             q.step_actuators(&s, 0.001);

@@ -1,0 +1,504 @@
+//! The daemon's configuration: one TOML file, typed, every key with its unit, checked
+//! once at start-up before any device opens. `--set section.key=value` overrides any key
+//! with the value written as in the file.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::control::pan_tilt::PanTiltConfig;
+use crate::control::safety::SafetyConfig;
+use crate::control::ControlConfig;
+use crate::estimate::motion::MotionFilterConfig;
+use crate::estimate::EstimatorConfig;
+use crate::mission::MissionConfig;
+use crate::stack::StackConfig;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CameraBackend {
+    /// The PixArt sensor on a Linux I²C bus.
+    Pixart,
+    /// The simulated world's sensor through the register-level emulator.
+    #[default]
+    Sim,
+    /// Frames from a recorded CSV (the `irland estimate` input format).
+    Replay,
+    /// Frames streamed by `irland hil --frames-to`.
+    Udp,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraConfig {
+    pub backend: CameraBackend,
+    pub i2c_path: PathBuf,
+    pub rate_hz: f64,
+    /// `wii1`…`wii5`, `marcan`, `inio`, `kestrel`, or `custom` with the two blocks.
+    pub sensitivity: String,
+    pub custom_block1: Vec<u8>,
+    pub custom_block2: Vec<u8>,
+    /// Mirror the sensor's raw axes into the image convention (u right, v down).
+    pub flip_u: bool,
+    pub flip_v: bool,
+    pub replay_file: Option<PathBuf>,
+    pub udp_listen: String,
+}
+
+impl Default for CameraConfig {
+    fn default() -> Self {
+        CameraConfig {
+            backend: CameraBackend::Sim,
+            i2c_path: "/dev/i2c-1".into(),
+            rate_hz: 250.0,
+            sensitivity: "wii3".into(),
+            custom_block1: Vec::new(),
+            custom_block2: Vec::new(),
+            flip_u: false,
+            flip_v: false,
+            replay_file: None,
+            udp_listen: "127.0.0.1:9750".into(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ServoBackend {
+    /// Raspberry Pi hardware PWM.
+    Rppal,
+    /// Linux sysfs PWM (`/sys/class/pwm`).
+    Sysfs,
+    #[default]
+    Sim,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FeedbackBackend {
+    /// Potentiometer wipers on an ADS1115 (pan AIN0, tilt AIN1).
+    Ads1115,
+    /// A first-order model of the servo (no sensor fitted).
+    Model,
+    #[default]
+    Sim,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ServoCalibrationConfig {
+    pub pulse_min_us: f64,
+    pub pulse_neutral_us: f64,
+    pub pulse_max_us: f64,
+    pub deg_per_us: f64,
+    pub reversed: bool,
+    pub max_slew_dps: f64,
+    /// Potentiometer: volts at the neutral angle and degrees per volt.
+    pub pot_volts_at_neutral: f64,
+    pub pot_deg_per_volt: f64,
+}
+
+impl Default for ServoCalibrationConfig {
+    fn default() -> Self {
+        let c = irland_hal::servo::ServoCalibration::default();
+        ServoCalibrationConfig {
+            pulse_min_us: c.pulse_min_us,
+            pulse_neutral_us: c.pulse_neutral_us,
+            pulse_max_us: c.pulse_max_us,
+            deg_per_us: c.deg_per_us,
+            reversed: c.reversed,
+            max_slew_dps: c.max_slew_dps,
+            pot_volts_at_neutral: 1.65,
+            pot_deg_per_volt: 60.0,
+        }
+    }
+}
+
+impl ServoCalibrationConfig {
+    pub fn calibration(&self) -> irland_hal::servo::ServoCalibration {
+        irland_hal::servo::ServoCalibration {
+            pulse_min_us: self.pulse_min_us,
+            pulse_neutral_us: self.pulse_neutral_us,
+            pulse_max_us: self.pulse_max_us,
+            deg_per_us: self.deg_per_us,
+            reversed: self.reversed,
+            max_slew_dps: self.max_slew_dps,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ServoConfig {
+    pub backend: ServoBackend,
+    pub feedback: FeedbackBackend,
+    pub sysfs_root: PathBuf,
+    pub sysfs_chip: u32,
+    /// PWM channels (rppal: 0 = GPIO 12/18, 1 = GPIO 13/19; sysfs: pwmN).
+    pub pan_channel: u32,
+    pub tilt_channel: u32,
+    pub ads1115_i2c_path: PathBuf,
+    pub rate_hz: f64,
+    pub pan: ServoCalibrationConfig,
+    pub tilt: ServoCalibrationConfig,
+}
+
+impl Default for ServoConfig {
+    fn default() -> Self {
+        ServoConfig {
+            backend: ServoBackend::Sim,
+            feedback: FeedbackBackend::Sim,
+            sysfs_root: "/sys/class/pwm".into(),
+            sysfs_chip: 0,
+            pan_channel: 0,
+            tilt_channel: 1,
+            ads1115_i2c_path: "/dev/i2c-1".into(),
+            rate_hz: 50.0,
+            pan: ServoCalibrationConfig::default(),
+            tilt: ServoCalibrationConfig::default(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AutopilotBackend {
+    /// The AscTec autopilot on a serial port (protocol A, LL Serial 0).
+    Asctec,
+    /// The HAL's AscTec emulator in the simulated world, over an in-process stream.
+    #[default]
+    Sim,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AutopilotConfig {
+    pub backend: AutopilotBackend,
+    pub port: String,
+    pub baud: u32,
+    pub command_rate_hz: f64,
+}
+
+impl Default for AutopilotConfig {
+    fn default() -> Self {
+        AutopilotConfig {
+            backend: AutopilotBackend::Sim,
+            port: "/dev/serial0".into(),
+            baud: 57600,
+            command_rate_hz: 50.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GroundstationConfig {
+    /// The `mavlink` crate's address syntax (`udpout:127.0.0.1:14550`); empty: no link.
+    pub connect: String,
+    pub system_id: u8,
+    pub component_id: u8,
+}
+
+impl Default for GroundstationConfig {
+    fn default() -> Self {
+        GroundstationConfig { connect: String::new(), system_id: 1, component_id: 191 }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecordConfig {
+    /// Folder for flight logs; empty: no recording.
+    pub dir: Option<PathBuf>,
+    pub flush_interval_ms: u64,
+    /// Oldest logs are deleted beyond this total size.
+    pub max_total_mb: u64,
+}
+
+impl Default for RecordConfig {
+    fn default() -> Self {
+        RecordConfig { dir: None, flush_interval_ms: 100, max_total_mb: 512 }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimConfig {
+    /// Built-in scenario name or a scenario file.
+    pub scenario: String,
+    pub seed: u64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig { scenario: "circle-cw".into(), seed: 1 }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DaemonConfig {
+    /// Exit after landing and motors off (simulation: one mission per run).
+    pub exit_after_landing: bool,
+    /// No camera frame for this long: the control step runs without one (failsafe).
+    pub camera_stale_ms: u64,
+    /// Give up the whole run after this long (0: never).
+    pub max_run_s: f64,
+}
+
+impl Default for DaemonConfig {
+    fn default() -> Self {
+        DaemonConfig { exit_after_landing: false, camera_stale_ms: 40, max_run_s: 0.0 }
+    }
+}
+
+/// The whole configuration file.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    pub daemon: DaemonConfig,
+    pub camera: CameraConfig,
+    pub servos: ServoConfig,
+    pub autopilot: AutopilotConfig,
+    pub groundstation: GroundstationConfig,
+    pub record: RecordConfig,
+    pub sim: SimConfig,
+    pub estimator: EstimatorConfig,
+    pub motion: MotionFilterConfig,
+    pub mission: MissionConfig,
+    pub control: ControlConfig,
+    pub pan_tilt: PanTiltConfig,
+    pub safety: SafetyConfig,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read {path}: {source}")]
+    Read { path: String, source: std::io::Error },
+    #[error("{path}: {message}")]
+    Parse { path: String, message: String },
+    #[error("--set {arg}: {message}")]
+    Override { arg: String, message: String },
+    #[error("{path}{line}: {key}: {message}", line = .line.map(|l| format!(":{l}")).unwrap_or_default())]
+    Invalid { path: String, line: Option<usize>, key: String, message: String },
+}
+
+/// Line (1-based) of `section.key` in a TOML text, if written there.
+pub fn line_of(text: &str, dotted: &str) -> Option<usize> {
+    let (section, key) = dotted.rsplit_once('.').unwrap_or(("", dotted));
+    let mut current = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let t = line.trim();
+        if let Some(h) = t.strip_prefix('[').and_then(|h| h.strip_suffix(']')) {
+            current = h.trim().to_string();
+            continue;
+        }
+        if current == section && t.split('=').next().is_some_and(|k| k.trim() == key) {
+            return Some(i + 1);
+        }
+    }
+    None
+}
+
+fn set_dotted(table: &mut toml::Table, dotted: &str, value: toml::Value) -> Result<(), String> {
+    let mut parts: Vec<&str> = dotted.split('.').collect();
+    let last = parts.pop().filter(|k| !k.is_empty()).ok_or("empty key")?;
+    let mut t = table;
+    for p in parts {
+        let entry = t.entry(p.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        t = entry.as_table_mut().ok_or_else(|| format!("{p} is not a section"))?;
+    }
+    t.insert(last.to_string(), value);
+    Ok(())
+}
+
+impl Config {
+    /// Reads, overrides and validates a configuration.
+    pub fn load(path: &Path, overrides: &[String]) -> Result<Config, ConfigError> {
+        let p = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: p.clone(), source })?;
+        Config::parse(&text, &p, overrides)
+    }
+
+    pub fn parse(text: &str, path: &str, overrides: &[String]) -> Result<Config, ConfigError> {
+        // Parse the file alone first, so that its errors carry its line numbers.
+        let mut cfg: Config =
+            toml::from_str(text).map_err(|e| ConfigError::Parse { path: path.into(), message: e.to_string() })?;
+        if !overrides.is_empty() {
+            let mut table: toml::Table =
+                toml::from_str(text).map_err(|e| ConfigError::Parse { path: path.into(), message: e.to_string() })?;
+            for arg in overrides {
+                let err = |message: String| ConfigError::Override { arg: arg.clone(), message };
+                let (key, value) = arg.split_once('=').ok_or_else(|| err("expected KEY=VALUE".into()))?;
+                let parsed: toml::Table = toml::from_str(&format!("v = {value}"))
+                    .map_err(|_| err(format!("{value:?} is not a TOML value (strings need quotes)")))?;
+                set_dotted(&mut table, key.trim(), parsed["v"].clone()).map_err(err)?;
+            }
+            cfg = Config::deserialize(toml::Value::Table(table))
+                .map_err(|e| ConfigError::Override { arg: overrides.join(" "), message: e.to_string() })?;
+        }
+        cfg.validate().map_err(|(key, message)| ConfigError::Invalid {
+            path: path.into(),
+            line: line_of(text, &key),
+            key,
+            message,
+        })?;
+        Ok(cfg)
+    }
+
+    pub fn stack(&self) -> StackConfig {
+        StackConfig {
+            estimator: self.estimator,
+            motion: self.motion,
+            mission: self.mission,
+            control: self.control,
+            pan_tilt: self.pan_tilt,
+            safety: self.safety,
+        }
+    }
+
+    /// Semantic checks; the error names the key.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let bad = |k: &str, m: String| Err((k.to_string(), m));
+        if !(1.0..=1000.0).contains(&self.camera.rate_hz) {
+            return bad("camera.rate_hz", format!("{} Hz is outside 1–1000", self.camera.rate_hz));
+        }
+        match self.camera.sensitivity.as_str() {
+            "custom" => {
+                if self.camera.custom_block1.len() != 9 || self.camera.custom_block2.len() != 2 {
+                    return bad(
+                        "camera.custom_block1",
+                        "custom sensitivity needs 9 bytes in custom_block1 and 2 in custom_block2".into(),
+                    );
+                }
+            }
+            name if irland_hal::camera::pixart::Sensitivity::from_name(name).is_none() => {
+                return bad(
+                    "camera.sensitivity",
+                    format!("{name:?} is not one of wii1…wii5, marcan, inio, kestrel, custom"),
+                );
+            }
+            _ => {}
+        }
+        if let Err(e) = self.sensitivity().validate() {
+            return bad("camera.sensitivity", e.into());
+        }
+        if self.camera.backend == CameraBackend::Replay && self.camera.replay_file.is_none() {
+            return bad("camera.replay_file", "camera.backend = \"replay\" needs camera.replay_file".into());
+        }
+        if self.camera.backend == CameraBackend::Udp && self.camera.udp_listen.parse::<std::net::SocketAddr>().is_err()
+        {
+            return bad(
+                "camera.udp_listen",
+                format!("{:?} is not an address like 127.0.0.1:9750", self.camera.udp_listen),
+            );
+        }
+        for (k, c) in [("servos.pan", &self.servos.pan), ("servos.tilt", &self.servos.tilt)] {
+            if let Err(e) = c.calibration().validate() {
+                return bad(&format!("{k}.pulse_min_us"), e.into());
+            }
+        }
+        if !(10.0..=400.0).contains(&self.servos.rate_hz) {
+            return bad("servos.rate_hz", format!("{} Hz is outside 10–400", self.servos.rate_hz));
+        }
+        if !(1.0..=200.0).contains(&self.autopilot.command_rate_hz) {
+            return bad("autopilot.command_rate_hz", format!("{} Hz is outside 1–200", self.autopilot.command_rate_hz));
+        }
+        if ![9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600].contains(&self.autopilot.baud) {
+            return bad("autopilot.baud", format!("{} is not a standard baud rate", self.autopilot.baud));
+        }
+        if self.autopilot.backend == AutopilotBackend::Asctec && self.autopilot.port.is_empty() {
+            return bad("autopilot.port", "the asctec backend needs a serial port".into());
+        }
+        if self.daemon.camera_stale_ms == 0 {
+            return bad("daemon.camera_stale_ms", "must be positive".into());
+        }
+        if self.uses_sim() {
+            if let Err(e) = crate::sim::scenario::Scenario::load(&self.sim.scenario) {
+                return bad("sim.scenario", e.to_string());
+            }
+        }
+        self.stack().validate().map_err(|m| {
+            let key = m.split_whitespace().next().unwrap_or("").trim_end_matches(':').to_string();
+            (key, m)
+        })
+    }
+
+    /// Any backend is simulated.
+    pub fn uses_sim(&self) -> bool {
+        self.camera.backend == CameraBackend::Sim
+            || self.autopilot.backend == AutopilotBackend::Sim
+            || self.servos.backend == ServoBackend::Sim
+    }
+
+    pub fn sensitivity(&self) -> irland_hal::camera::pixart::Sensitivity {
+        use irland_hal::camera::pixart::Sensitivity;
+        if self.camera.sensitivity == "custom" {
+            let mut block1 = [0u8; 9];
+            let mut block2 = [0u8; 2];
+            if self.camera.custom_block1.len() == 9 && self.camera.custom_block2.len() == 2 {
+                block1.copy_from_slice(&self.camera.custom_block1);
+                block2.copy_from_slice(&self.camera.custom_block2);
+            }
+            return Sensitivity::Custom { block1, block2 };
+        }
+        Sensitivity::from_name(&self.camera.sensitivity).unwrap_or(Sensitivity::WiiLevel(3))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unknown_key_names_key_and_line() {
+        let e = Config::parse("[camera]\nbackend = \"sim\"\nrate = 3\n", "x.toml", &[]).unwrap_err().to_string();
+        assert!(e.contains("x.toml") && e.contains("rate") && e.contains("line 3"), "{e}");
+    }
+
+    #[test]
+    fn wrong_type_is_reported() {
+        let e = Config::parse("[mission]\nauto_takeoff = \"yes\"\n", "x.toml", &[]).unwrap_err().to_string();
+        assert!(e.contains("auto_takeoff") || e.contains("line 2"), "{e}");
+    }
+
+    #[test]
+    fn out_of_range_value_names_key_file_and_line() {
+        let e = Config::parse(
+            "[control.xy]\nkp = -1.0\nki = 0.0\nkd = 1.0\ni_limit = 1.0\nout_limit = 2.0\n",
+            "g.toml",
+            &[],
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("g.toml") && e.contains("control.xy"), "{e}");
+        let e = Config::parse("[mission]\ntracking_x_m = 4.0\n", "m.toml", &[]).unwrap_err().to_string();
+        assert!(e.contains("m.toml:2") && e.contains("mission.tracking_x_m"), "{e}");
+    }
+
+    #[test]
+    fn overrides_take_typed_values() {
+        let c = Config::parse(
+            "[mission]\nauto_takeoff = true\n",
+            "x.toml",
+            &[
+                "mission.auto_takeoff=false".into(),
+                "camera.backend=\"replay\"".into(),
+                "camera.replay_file=\"a.csv\"".into(),
+            ],
+        )
+        .unwrap();
+        assert!(!c.mission.auto_takeoff);
+        assert_eq!(c.camera.backend, CameraBackend::Replay);
+        let e = Config::parse("", "x.toml", &["mission.auto_takeoff=maybe".into()]).unwrap_err().to_string();
+        assert!(e.contains("--set mission.auto_takeoff=maybe"), "{e}");
+        let e = Config::parse("", "x.toml", &["camera.nope=1".into()]).unwrap_err().to_string();
+        assert!(e.contains("nope"), "{e}");
+    }
+
+    #[test]
+    fn replay_without_file_is_rejected() {
+        let e = Config::parse("[camera]\nbackend = \"replay\"\n", "x.toml", &[]).unwrap_err().to_string();
+        assert!(e.contains("camera.replay_file"), "{e}");
+    }
+}
