@@ -364,14 +364,13 @@ impl Config {
             return bad("camera.rate_hz", format!("{} Hz is outside 1–1000", self.camera.rate_hz));
         }
         match self.camera.sensitivity.as_str() {
-            "custom" => {
-                if self.camera.custom_block1.len() != 9 || self.camera.custom_block2.len() != 2 {
-                    return bad(
-                        "camera.custom_block1",
-                        "custom sensitivity needs 9 bytes in custom_block1 and 2 in custom_block2".into(),
-                    );
-                }
+            "custom" if self.camera.custom_block1.len() != 9 || self.camera.custom_block2.len() != 2 => {
+                return bad(
+                    "camera.custom_block1",
+                    "custom sensitivity needs 9 bytes in custom_block1 and 2 in custom_block2".into(),
+                );
             }
+            "custom" => {}
             name if irland_hal::camera::pixart::Sensitivity::from_name(name).is_none() => {
                 return bad(
                     "camera.sensitivity",

@@ -2,6 +2,7 @@
 //! dispatches.
 
 pub mod estimate;
+pub mod run;
 pub mod sim;
 
 use clap::{Parser, Subcommand};
@@ -19,6 +20,10 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// The daemon: fly missions with the devices named in the config.
+    Run(run::RunArgs),
+    /// Validate a config file.
+    CheckConfig(run::CheckConfigArgs),
     /// Monte-Carlo flights in simulated time.
     Sim(sim::SimArgs),
     /// Run the pose estimator over recorded raw frames.

@@ -49,7 +49,7 @@ pub fn run(args: &SimArgs) -> anyhow::Result<()> {
         if tty {
             eprint!("\r{done}/{total} flights, {ok} succeeded");
             let _ = std::io::stderr().flush();
-        } else if done % step == 0 || done == total {
+        } else if done.is_multiple_of(step) || done == total {
             eprintln!("{done}/{total} flights, {ok} succeeded");
         }
     };

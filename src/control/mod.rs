@@ -191,18 +191,9 @@ impl FlightController {
 
     /// One control step; returns the stick command before the safety clamp.
     pub fn step(&mut self, inp: &ControlInput) -> CtrlInput {
-        let now = inp.now_s;
         match inp.flight {
             Flight::Position { setpoint, velocity, thrust_scale } => match (inp.motion, inp.yaw_rad) {
-                (Some(m), Some(yaw)) => self.position(
-                    &m,
-                    yaw,
-                    (setpoint, velocity),
-                    thrust_scale,
-                    inp.adapt_hover,
-                    inp.carrier_turn_rate_rps,
-                    now,
-                ),
+                (Some(m), Some(yaw)) => self.position(&m, yaw, (setpoint, velocity, thrust_scale), inp),
                 _ => self.level(0.0),
             },
             Flight::Level { thrust_offset } => self.level(thrust_offset),
@@ -221,12 +212,10 @@ impl FlightController {
         &mut self,
         m: &MotionState,
         yaw: f64,
-        (sp, sp_vel): (Vector3<f64>, Vector3<f64>),
-        thrust_scale: f64,
-        adapt: bool,
-        turn_rate_rps: f64,
-        now: f64,
+        (sp, sp_vel, thrust_scale): (Vector3<f64>, Vector3<f64>, f64),
+        inp: &ControlInput,
     ) -> CtrlInput {
+        let (now, adapt, turn_rate_rps) = (inp.now_s, inp.adapt_hover, inp.carrier_turn_rate_rps);
         let e = sp - m.position_m;
         let ff = self.cfg.feed_forward;
         let rate = |i: usize| ff.then_some(sp_vel[i] - m.velocity_mps[i]);

@@ -121,7 +121,7 @@ impl MotionFilter {
             return;
         };
         let dt = t_s - self.t_s;
-        if !(dt > 0.0) || !uav_accel.iter().all(|a| a.is_finite()) {
+        if dt.is_nan() || dt <= 0.0 || !uav_accel.iter().all(|a| a.is_finite()) {
             return;
         }
         let dt = dt.min(0.5);
@@ -234,7 +234,7 @@ impl TurnRateFilter {
             None => (t_s, heading_rad, 0.0),
             Some((t0, h0, r0)) => {
                 let dt = t_s - t0;
-                if !(dt > 0.0) || dt > 0.5 {
+                if dt.is_nan() || dt <= 0.0 || dt > 0.5 {
                     (t_s, heading_rad, if dt > 0.5 { 0.0 } else { r0 })
                 } else {
                     let predicted = h0 + r0 * dt;

@@ -83,7 +83,7 @@ impl Carrier {
             Motion::Rotate => (0.0, sign * if fast { s.rate_dps } else { s.rate_slow_dps }.to_radians()),
             Motion::FigureEight => {
                 let period = std::f64::consts::PI * s.diameter_m / s.speed_mps.max(1e-6);
-                let lobe = if ((self.elapsed_s / period) as u64) % 2 == 0 { 1.0 } else { -1.0 };
+                let lobe = if ((self.elapsed_s / period) as u64).is_multiple_of(2) { 1.0 } else { -1.0 };
                 (s.speed_mps, sign * lobe * s.speed_mps / (0.5 * s.diameter_m))
             }
         }

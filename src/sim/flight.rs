@@ -2,9 +2,10 @@
 //! their real drivers and codecs, and the flight stack, stepped deterministically.
 
 use bytes::BytesMut;
-use irland_hal::asctec::codec::{encode_ctrl_input, encode_poll, poll, VehicleDecoder};
+use irland_hal::asctec::codec::{encode_ctrl_input, encode_poll, VehicleDecoder};
 use irland_hal::asctec::link::{apply, CommandScheduler, LinkConfig};
 use irland_hal::asctec::{AutopilotRequest, AutopilotTelemetry};
+use irland_hal::camera::mock::NoDelay;
 use irland_hal::camera::pixart::{PixArt, Sensitivity};
 use irland_hal::camera::{AxisFlips, IrCamera};
 use irland_hal::servo::{PanTilt, ServoCalibration, ServoPanTilt};
@@ -138,18 +139,12 @@ pub fn run_flight(scenario: &Scenario, stack_cfg: &StackConfig, seed: u64, opts:
         tick += 1;
         let now = world.now_s;
 
-        if tick % cmd_every == 0 {
+        if tick.is_multiple_of(cmd_every) {
             let flying = telemetry.ll_status.map(|s| s.flying != 0);
             let cmd = scheduler.next(request.0, now - request.1, flying, &link, now);
             let mut core = devices.autopilot.lock().unwrap_or_else(|e| e.into_inner());
             let mut out = core.receive(&encode_ctrl_input(&cmd), now);
-            let mut mask = 0;
-            if cmd_tick % link.status_poll_every == 0 {
-                mask |= poll::LL_STATUS | poll::IMU_CALCDATA;
-            }
-            if cmd_tick % link.rc_poll_every == 0 {
-                mask |= poll::RC_DATA;
-            }
+            let mask = link.poll_mask(cmd_tick);
             if mask != 0 {
                 out.extend_from_slice(&core.receive(&encode_poll(mask), now));
             }
@@ -166,7 +161,7 @@ pub fn run_flight(scenario: &Scenario, stack_cfg: &StackConfig, seed: u64, opts:
             }
         }
 
-        if tick % poll_every == 0 {
+        if tick.is_multiple_of(poll_every) {
             let measured = servos.measured(now).unwrap_or_default();
             let fresh = now - telemetry.imu_t_s <= ATTITUDE_FRESH_S;
             let attitude = telemetry.attitude_rad().filter(|_| fresh);
@@ -294,14 +289,6 @@ pub fn run_flight(scenario: &Scenario, stack_cfg: &StackConfig, seed: u64, opts:
     result.sim_time_s = world.now_s;
     result.contacts = world.contacts.clone();
     result
-}
-
-/// The emulated chip needs no pauses between writes.
-#[derive(Debug, Clone, Copy)]
-struct NoDelay;
-
-impl embedded_hal::delay::DelayNs for NoDelay {
-    fn delay_ns(&mut self, _ns: u32) {}
 }
 
 /// Writes a flight's log rows as CSV.

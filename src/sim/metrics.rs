@@ -20,10 +20,10 @@ impl ErrorAcc {
             return;
         }
         self.n += 1;
-        for i in 0..4 {
-            self.sum[i] += v[i];
-            self.sum_sq[i] += v[i] * v[i];
-            self.max_abs[i] = self.max_abs[i].max(v[i].abs());
+        for (i, x) in v.iter().enumerate() {
+            self.sum[i] += x;
+            self.sum_sq[i] += x * x;
+            self.max_abs[i] = self.max_abs[i].max(x.abs());
         }
     }
 

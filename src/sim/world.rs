@@ -84,6 +84,7 @@ pub struct Contact {
 }
 
 /// Devices the world drives; `pixart` is the I²C device a driver takes.
+#[derive(Clone)]
 pub struct Devices {
     pub pixart: MockPixArt,
     pub camera: MockPixArtHandle,

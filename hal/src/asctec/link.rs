@@ -50,6 +50,20 @@ impl Default for LinkConfig {
     }
 }
 
+impl LinkConfig {
+    /// Telemetry to poll on command tick `tick`.
+    pub fn poll_mask(&self, tick: u32) -> u16 {
+        let mut mask = 0;
+        if tick.is_multiple_of(self.status_poll_every.max(1)) {
+            mask |= poll::LL_STATUS | poll::IMU_CALCDATA;
+        }
+        if tick.is_multiple_of(self.rc_poll_every.max(1)) {
+            mask |= poll::RC_DATA;
+        }
+        mask
+    }
+}
+
 /// The command handed to the autopilot once control is given back to the RC pilot.
 pub const RELEASE_TO_RC: CtrlInput = CtrlInput { pitch: 0, roll: 0, yaw: 0, thrust: 0, ctrl: 0 };
 
@@ -171,9 +185,7 @@ pub async fn run<S, C, Fut>(
                     let flying = telemetry.borrow().ll_status.map(|s| s.flying != 0);
                     let cmd = scheduler.next(req, t - req_t, flying, &cfg, t);
                     if let Err(e) = framed.send(HostMessage::Ctrl(cmd)).await { break Err(e); }
-                    let mut mask = 0;
-                    if tick % cfg.status_poll_every.max(1) == 0 { mask |= poll::LL_STATUS | poll::IMU_CALCDATA; }
-                    if tick % cfg.rc_poll_every.max(1) == 0 { mask |= poll::RC_DATA; }
+                    let mask = cfg.poll_mask(tick);
                     if mask != 0 {
                         if let Err(e) = framed.send(HostMessage::Poll(mask)).await { break Err(e); }
                     }

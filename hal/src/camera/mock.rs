@@ -197,6 +197,14 @@ impl MockPixArtHandle {
     }
 }
 
+/// A delay that returns at once, for drivers talking to an emulator.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoDelay;
+
+impl embedded_hal::delay::DelayNs for NoDelay {
+    fn delay_ns(&mut self, _ns: u32) {}
+}
+
 impl ErrorType for MockPixArt {
     type Error = ErrorKind;
 }

@@ -114,6 +114,12 @@ pub trait AngleFeedback: Send {
     fn read(&mut self, commanded: (f64, f64), now_s: Seconds) -> Result<(f64, f64), ServoError>;
 }
 
+impl AngleFeedback for Box<dyn AngleFeedback> {
+    fn read(&mut self, commanded: (f64, f64), now_s: Seconds) -> Result<(f64, f64), ServoError> {
+        (**self).read(commanded, now_s)
+    }
+}
+
 /// The pan/tilt unit as the flight stack sees it.
 pub trait PanTilt: Send {
     /// Commands angles; the slew limit applies.

@@ -1,0 +1,310 @@
+//! Opens the device backends named in the config. Everything is checked before anything
+//! is opened, so a missing device leaves no device half-initialised.
+
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use irland_hal::asctec::emulator::EmulatorCore;
+use irland_hal::asctec::link::{self, LinkConfig};
+use irland_hal::asctec::{AutopilotRequest, AutopilotTelemetry};
+use irland_hal::camera::mock::NoDelay;
+use irland_hal::camera::pixart::PixArt;
+use irland_hal::camera::thread::{open_linux, CameraEvent, CameraThread};
+use irland_hal::camera::AxisFlips;
+use irland_hal::servo::feedback::{Ads1115Feedback, ModelFeedback, PotCalibration};
+use irland_hal::servo::pwm::{RppalPwm, SysfsPwm};
+use irland_hal::servo::{AngleFeedback, PanTilt, PwmOutput, ServoPanTilt};
+use tokio::sync::{mpsc, watch};
+
+use super::cameras::{ReplayCamera, UdpCamera};
+use super::servo_thread::ServoThread;
+use crate::config::{AutopilotBackend, CameraBackend, Config, FeedbackBackend, ServoBackend};
+use crate::sim::scenario::Scenario;
+use crate::sim::world::{Devices as SimDevices, World, WorldParams};
+
+#[derive(Debug, thiserror::Error)]
+pub enum DeviceError {
+    #[error("{what} {path} does not exist{hint}")]
+    Missing { what: &'static str, path: String, hint: &'static str },
+    #[error("cannot open {what} {path}: {message}")]
+    Open { what: &'static str, path: String, message: String },
+    #[error("cannot start a thread: {0}")]
+    Thread(#[from] std::io::Error),
+}
+
+fn must_exist(what: &'static str, path: &Path, hint: &'static str) -> Result<(), DeviceError> {
+    if path.exists() {
+        Ok(())
+    } else {
+        Err(DeviceError::Missing { what, path: path.display().to_string(), hint })
+    }
+}
+
+/// Checks every device path of the config without opening anything.
+pub fn preflight(cfg: &Config) -> Result<(), DeviceError> {
+    if cfg.camera.backend == CameraBackend::Pixart {
+        must_exist("I²C bus", &cfg.camera.i2c_path, " (enable I²C: dtparam=i2c_arm=on)")?;
+    }
+    if let Some(f) = cfg.camera.replay_file.as_ref().filter(|_| cfg.camera.backend == CameraBackend::Replay) {
+        must_exist("replay file", f, "")?;
+    }
+    if cfg.servos.backend == ServoBackend::Sysfs {
+        must_exist(
+            "PWM chip",
+            &cfg.servos.sysfs_root.join(format!("pwmchip{}", cfg.servos.sysfs_chip)),
+            " (dtoverlay=pwm-2chan)",
+        )?;
+    }
+    if cfg.servos.feedback == FeedbackBackend::Ads1115 {
+        must_exist("I²C bus", &cfg.servos.ads1115_i2c_path, "")?;
+    }
+    if cfg.autopilot.backend == AutopilotBackend::Asctec {
+        must_exist("serial port", Path::new(&cfg.autopilot.port), " (enable the UART: enable_uart=1)")?;
+    }
+    Ok(())
+}
+
+/// The simulated world running in real time on its own thread.
+pub struct SimWorld {
+    pub world: Arc<Mutex<World>>,
+    stop: Arc<AtomicBool>,
+    join: Option<JoinHandle<()>>,
+}
+
+impl SimWorld {
+    fn spawn(world: World, devices: SimDevices, origin: Instant) -> std::io::Result<Self> {
+        let world = Arc::new(Mutex::new(world));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (w, s) = (world.clone(), stop.clone());
+        let join = std::thread::Builder::new().name("irland-sim-world".into()).spawn(move || {
+            while !s.load(Ordering::Relaxed) {
+                let target = origin.elapsed().as_secs_f64();
+                {
+                    let mut world = w.lock().unwrap_or_else(|p| p.into_inner());
+                    while world.now_s < target {
+                        world.step(&devices);
+                    }
+                }
+                std::thread::sleep(Duration::from_micros(500));
+            }
+        })?;
+        Ok(SimWorld { world, stop, join: Some(join) })
+    }
+
+    pub fn set_carrier_fast(&self, fast: bool) {
+        self.world.lock().unwrap_or_else(|p| p.into_inner()).carrier_fast = fast;
+    }
+
+    pub fn stop(mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(j) = self.join.take() {
+            let _ = j.join();
+        }
+    }
+}
+
+/// The autopilot link task and its channels.
+pub struct AutopilotLink {
+    pub requests: watch::Sender<(AutopilotRequest, f64)>,
+    pub telemetry: watch::Receiver<AutopilotTelemetry>,
+    shutdown: watch::Sender<bool>,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl AutopilotLink {
+    /// Hands control back to the RC and stops the link.
+    pub async fn stop(self) {
+        let _ = self.shutdown.send(true);
+        let _ = tokio::time::timeout(Duration::from_secs(2), self.task).await;
+    }
+}
+
+pub struct Opened {
+    pub camera: CameraThread,
+    pub frames: mpsc::Receiver<CameraEvent>,
+    pub servos: ServoThread,
+    pub autopilot: AutopilotLink,
+    pub sim: Option<SimWorld>,
+}
+
+fn spawn_link<S, C, Fut>(connect: C, cfg: &Config, origin: Instant) -> AutopilotLink
+where
+    S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send + 'static,
+    C: FnMut() -> Fut + Send + 'static,
+    Fut: std::future::Future<Output = std::io::Result<S>> + Send + 'static,
+{
+    let (req_tx, req_rx) = watch::channel((AutopilotRequest::Release, 0.0));
+    let (tel_tx, tel_rx) = watch::channel(AutopilotTelemetry::default());
+    let (sd_tx, sd_rx) = watch::channel(false);
+    let link_cfg = LinkConfig { command_rate_hz: cfg.autopilot.command_rate_hz, ..LinkConfig::default() };
+    let task =
+        tokio::spawn(link::run(connect, link_cfg, req_rx, tel_tx, sd_rx, tokio::time::Instant::from_std(origin)));
+    AutopilotLink { requests: req_tx, telemetry: tel_rx, shutdown: sd_tx, task }
+}
+
+fn servo_pair<P: PwmOutput + 'static, F: AngleFeedback + 'static>(
+    cfg: &Config,
+    pan: P,
+    tilt: P,
+    feedback: F,
+) -> Box<dyn PanTilt> {
+    let safe = (cfg.pan_tilt.safe_pan_deg.to_radians(), cfg.pan_tilt.safe_tilt_deg.to_radians());
+    Box::new(ServoPanTilt::new(
+        (pan, cfg.servos.pan.calibration()),
+        (tilt, cfg.servos.tilt.calibration()),
+        feedback,
+        safe,
+    ))
+}
+
+fn feedback(cfg: &Config, sim: Option<&SimDevices>) -> Result<Box<dyn AngleFeedback>, DeviceError> {
+    Ok(match (cfg.servos.feedback, sim) {
+        (FeedbackBackend::Sim, Some(d)) => Box::new(d.servos.clone()),
+        (FeedbackBackend::Sim, None) | (FeedbackBackend::Model, _) => Box::new(ModelFeedback::new(0.015)),
+        (FeedbackBackend::Ads1115, _) => {
+            let p = cfg.servos.ads1115_i2c_path.display().to_string();
+            let bus = linux_embedded_hal::I2cdev::new(&cfg.servos.ads1115_i2c_path).map_err(|e| DeviceError::Open {
+                what: "ADS1115 bus",
+                path: p.clone(),
+                message: e.to_string(),
+            })?;
+            let pot = |c: &crate::config::ServoCalibrationConfig| PotCalibration {
+                volts_at_neutral: c.pot_volts_at_neutral,
+                deg_per_volt: c.pot_deg_per_volt,
+            };
+            Box::new(
+                Ads1115Feedback::new(bus, pot(&cfg.servos.pan), pot(&cfg.servos.tilt))
+                    .map_err(|e| DeviceError::Open { what: "ADS1115", path: p, message: e.to_string() })?,
+            )
+        }
+    })
+}
+
+/// Opens every backend and starts the device threads and the autopilot link.
+pub fn open(cfg: &Config, origin: Instant) -> Result<Opened, DeviceError> {
+    preflight(cfg)?;
+    let sim_parts = if cfg.uses_sim() {
+        let scenario = Scenario::load(&cfg.sim.scenario).map_err(|e| DeviceError::Open {
+            what: "scenario",
+            path: cfg.sim.scenario.clone(),
+            message: e.to_string(),
+        })?;
+        let (world, devices) =
+            World::new(&scenario, WorldParams::default(), cfg.estimator.camera, cfg.mission, cfg.sim.seed);
+        Some((world, devices))
+    } else {
+        None
+    };
+    let sim_devices = sim_parts.as_ref().map(|(_, d)| d.clone());
+
+    // Servos first: their thread moves them to the safe pose at once.
+    let fb = feedback(cfg, sim_devices.as_ref())?;
+    let servos: Box<dyn PanTilt> = match (cfg.servos.backend, sim_devices.as_ref()) {
+        (ServoBackend::Sim, Some(d)) => servo_pair(cfg, d.servos.output(0), d.servos.output(1), fb),
+        (ServoBackend::Sim, None) => unreachable!("uses_sim() is true for a sim servo backend"),
+        (ServoBackend::Sysfs, _) => {
+            let open = |ch| SysfsPwm::open(&cfg.servos.sysfs_root, cfg.servos.sysfs_chip, ch);
+            let err = |e: irland_hal::servo::ServoError| DeviceError::Open {
+                what: "PWM",
+                path: cfg.servos.sysfs_root.display().to_string(),
+                message: e.to_string(),
+            };
+            servo_pair(cfg, open(cfg.servos.pan_channel).map_err(err)?, open(cfg.servos.tilt_channel).map_err(err)?, fb)
+        }
+        (ServoBackend::Rppal, _) => {
+            let neutral =
+                |c: &crate::config::ServoCalibrationConfig| Duration::from_secs_f64(c.pulse_neutral_us * 1e-6);
+            let err = |e: irland_hal::servo::ServoError| DeviceError::Open {
+                what: "PWM",
+                path: "rppal".into(),
+                message: e.to_string(),
+            };
+            let pan = RppalPwm::open(cfg.servos.pan_channel as u8, neutral(&cfg.servos.pan)).map_err(err)?;
+            let tilt = RppalPwm::open(cfg.servos.tilt_channel as u8, neutral(&cfg.servos.tilt)).map_err(err)?;
+            servo_pair(cfg, pan, tilt, fb)
+        }
+    };
+    let servos = ServoThread::spawn(servos, cfg.servos.rate_hz, origin)?;
+
+    let (tx, frames) = mpsc::channel(16);
+    let flips = AxisFlips { flip_u: cfg.camera.flip_u, flip_v: cfg.camera.flip_v };
+    let rate = cfg.camera.rate_hz;
+    let camera = match cfg.camera.backend {
+        CameraBackend::Pixart => {
+            let path = cfg.camera.i2c_path.display().to_string();
+            let cam = open_linux(&path, cfg.sensitivity(), flips).map_err(|e| DeviceError::Open {
+                what: "I²C bus",
+                path,
+                message: e.to_string(),
+            })?;
+            CameraThread::spawn(cam, rate, origin, tx)?
+        }
+        CameraBackend::Sim => {
+            let d = sim_devices.as_ref().expect("sim camera implies a sim world");
+            let cam = PixArt::new(d.pixart.clone(), NoDelay, cfg.sensitivity(), flips).with_write_delay_ms(0);
+            CameraThread::spawn(cam, rate, origin, tx)?
+        }
+        CameraBackend::Replay => {
+            let path = cfg.camera.replay_file.clone().unwrap_or_default();
+            let cam = ReplayCamera::open(&path).map_err(|e| DeviceError::Open {
+                what: "replay file",
+                path: path.display().to_string(),
+                message: e.to_string(),
+            })?;
+            CameraThread::spawn(cam, rate, origin, tx)?
+        }
+        CameraBackend::Udp => {
+            let cam = UdpCamera::bind(&cfg.camera.udp_listen).map_err(|e| DeviceError::Open {
+                what: "UDP socket",
+                path: cfg.camera.udp_listen.clone(),
+                message: e.to_string(),
+            })?;
+            CameraThread::spawn(cam, rate, origin, tx)?
+        }
+    };
+
+    let autopilot = match cfg.autopilot.backend {
+        AutopilotBackend::Asctec => {
+            let (port, baud) = (cfg.autopilot.port.clone(), cfg.autopilot.baud);
+            spawn_link(
+                move || {
+                    let (port, baud) = (port.clone(), baud);
+                    async move {
+                        use tokio_serial::SerialPortBuilderExt;
+                        tokio_serial::new(&port, baud).open_native_async().map_err(std::io::Error::other)
+                    }
+                },
+                cfg,
+                origin,
+            )
+        }
+        AutopilotBackend::Sim => {
+            let core: Arc<Mutex<EmulatorCore>> =
+                sim_devices.as_ref().expect("sim autopilot implies a sim world").autopilot.clone();
+            let t0 = tokio::time::Instant::from_std(origin);
+            spawn_link(
+                move || {
+                    let core = core.clone();
+                    async move {
+                        let (host, vehicle) = tokio::io::duplex(4096);
+                        tokio::spawn(async move {
+                            let _ = irland_hal::asctec::emulator::serve(vehicle, core, t0).await;
+                        });
+                        Ok(host)
+                    }
+                },
+                cfg,
+                origin,
+            )
+        }
+    };
+
+    let sim = match sim_parts {
+        Some((world, devices)) => Some(SimWorld::spawn(world, devices, origin)?),
+        None => None,
+    };
+    Ok(Opened { camera, frames, servos, autopilot, sim })
+}

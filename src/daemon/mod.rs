@@ -1,0 +1,195 @@
+//! The daemon: device threads, the autopilot link task and the control step per camera
+//! frame, wired as in DESIGN §3; latest values travel on `watch`, frames on `mpsc`.
+
+pub mod cameras;
+pub mod devices;
+pub mod servo_thread;
+pub mod status;
+
+use std::future::Future;
+use std::time::{Duration, Instant};
+
+use irland_hal::asctec::AutopilotRequest;
+use irland_hal::camera::thread::CameraEvent;
+
+use crate::config::Config;
+use crate::mission::State;
+use crate::record::frames::RawFrame;
+use crate::record::{FlightRecord, Recorder};
+use crate::stack::{FlightStack, FrameInput, VehicleInput};
+use status::Status;
+
+/// Telemetry attitude older than this is not used.
+const ATTITUDE_FRESH_S: f64 = 0.08;
+
+/// How a run ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Exit {
+    /// SIGTERM/SIGINT: the safe sequence ran.
+    Signal,
+    /// Landed with motors off (`daemon.exit_after_landing`).
+    Landed,
+    /// `daemon.max_run_s` passed.
+    Timeout,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunReport {
+    pub exit: Exit,
+    pub final_state: State,
+    /// Simulation: touchdown point relative to the pad (x, y), metres.
+    pub touchdown_m: Option<(f64, f64)>,
+    pub transitions: Vec<String>,
+}
+
+fn notify(state: sd_notify::NotifyState) {
+    // Outside systemd there is no socket; that is fine.
+    let _ = sd_notify::notify(&[state]);
+}
+
+/// Runs the daemon until `shutdown` resolves, the mission ends (when configured) or the
+/// run times out.
+pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Result<RunReport> {
+    let origin = Instant::now();
+    let mut dev = devices::open(&cfg, origin)?;
+    notify(sd_notify::NotifyState::Ready);
+    let watchdog = sd_notify::watchdog_enabled();
+    let mut last_watchdog = Instant::now();
+
+    let mut recorder = match &cfg.record.dir {
+        Some(d) => Some(Recorder::create(d, cfg.record.max_total_mb * 1024 * 1024)?),
+        None => None,
+    };
+    if let Some(r) = &recorder {
+        tracing::info!(dir = %r.dir().display(), "recording");
+    }
+    let mut last_flush = Instant::now();
+    let mut stack = FlightStack::new(cfg.stack());
+    let mut status = Status::default();
+    let mut transitions = Vec::new();
+    let mut landing_started_s = None;
+    let stale = Duration::from_millis(cfg.daemon.camera_stale_ms);
+    let mut camera_errors = 0u64;
+    tokio::pin!(shutdown);
+
+    let exit = loop {
+        let event = tokio::select! {
+            biased;
+            _ = &mut shutdown => break Exit::Signal,
+            ev = dev.frames.recv() => ev,
+            _ = tokio::time::sleep(stale) => None,
+        };
+        let now = origin.elapsed().as_secs_f64();
+        let frame = match event {
+            Some(CameraEvent::Frame(f)) => Some(f),
+            Some(CameraEvent::Error(e)) => {
+                camera_errors += 1;
+                if camera_errors % 250 == 1 {
+                    tracing::warn!(error = %e, count = camera_errors, "camera read failed");
+                }
+                None
+            }
+            None => None,
+        };
+        let tel = *dev.autopilot.telemetry.borrow();
+        let servo = dev.servos.measured();
+        let fresh = now - tel.imu_t_s <= ATTITUDE_FRESH_S;
+        let input = FrameInput {
+            t_sample_s: frame.map_or(now, |f| f.t_sample_s),
+            slots: frame.map_or([None; 4], |f| f.slots),
+            repeated: frame.is_some_and(|f| f.repeated),
+            pan_rad: servo.pan_rad,
+            tilt_rad: servo.tilt_rad,
+            attitude_rad: tel.attitude_rad().filter(|_| fresh),
+            imu_heading_rad: tel.heading_rad().filter(|_| fresh),
+        };
+        let vehicle = VehicleInput { flying: tel.flying(), serial_switch_on: tel.serial_switch_on().unwrap_or(false) };
+        let out = stack.step(&input, &vehicle, None, now);
+        let _ = dev.autopilot.requests.send((out.request, now));
+        dev.servos.command(out.pan_tilt_rad);
+        if let Some(sim) = &dev.sim {
+            sim.set_carrier_fast(out.state == State::Tracking);
+        }
+        status.update(now, &out, tel.battery_v(), tel.link_ok);
+        if let Some(t) = &out.transition {
+            tracing::info!(from = %t.from, to = %t.to, reason = %t.reason, "state: {}", t.to);
+            transitions.push(format!("{:.2} {} -> {}: {}", t.at_s, t.from, t.to, t.reason));
+            if t.to == State::Landing {
+                landing_started_s = Some(now);
+            }
+        }
+        if let Some(r) = recorder.as_mut() {
+            let raw = RawFrame {
+                t_s: input.t_sample_s,
+                slots: input.slots,
+                pan_rad: input.pan_rad,
+                tilt_rad: input.tilt_rad,
+                attitude_rad: input.attitude_rad,
+            };
+            let rec = FlightRecord {
+                t_s: now,
+                state: out.state.name(),
+                frame_line: if frame.is_some_and(|f| !f.repeated) { raw.to_line() } else { String::new() },
+                frame_t_s: input.t_sample_s,
+                spots: input.slots.iter().flatten().count(),
+                estimate: out.estimate.as_ref().ok().map(|e| (e.position_m, e.yaw_rad, e.confidence)),
+                setpoint: out.setpoint,
+                command: match out.request {
+                    AutopilotRequest::Sticks(c) => Some(c),
+                    _ => None,
+                },
+                pan_tilt_rad: (servo.pan_rad, servo.tilt_rad),
+                attitude_rad: input.attitude_rad,
+                battery_v: tel.battery_v(),
+                flying: tel.flying(),
+                event: out.transition.as_ref().map(|t| format!("state: {} ({})", t.to, t.reason)).unwrap_or_default(),
+            };
+            if let Err(e) = r.append(&rec) {
+                tracing::error!(error = %e, "flight recorder: write failed; recording stops");
+                recorder = None;
+            } else if last_flush.elapsed() >= Duration::from_millis(cfg.record.flush_interval_ms) {
+                let _ = r.flush();
+                last_flush = Instant::now();
+            }
+        }
+        // The service watchdog is fed only by a healthy loop: frames arriving, link up.
+        if let Some(period) = watchdog {
+            if frame.is_some() && tel.link_ok && last_watchdog.elapsed() >= period / 3 {
+                notify(sd_notify::NotifyState::Watchdog);
+                last_watchdog = Instant::now();
+            }
+        }
+        if cfg.daemon.exit_after_landing && out.state == State::Landed && !tel.flying() {
+            break Exit::Landed;
+        }
+        if cfg.daemon.max_run_s > 0.0 && now > cfg.daemon.max_run_s {
+            break Exit::Timeout;
+        }
+    };
+    status.finish();
+    let final_state = stack.state();
+
+    // Safe sequence. In flight the daemon hands control back to the RC pilot (the
+    // autopilot's manual insists a pilot stands by); on the deck nothing moves.
+    notify(sd_notify::NotifyState::Stopping);
+    if final_state.airborne() {
+        tracing::warn!("stopping in flight: serial control released to the RC pilot");
+    }
+    let _ = dev.autopilot.requests.send((AutopilotRequest::Release, origin.elapsed().as_secs_f64()));
+    tokio::time::sleep(Duration::from_millis(60)).await;
+    dev.autopilot.stop().await;
+    dev.servos.stop();
+    dev.camera.stop();
+    if let Some(r) = recorder.as_mut() {
+        let _ = r.flush();
+    }
+    let touchdown_m = dev.sim.as_ref().and_then(|s| {
+        let w = s.world.lock().unwrap_or_else(|p| p.into_inner());
+        let t0 = landing_started_s?;
+        w.contacts.iter().find(|c| c.on_deck && c.t_s >= t0).map(|c| (c.offset_m.x, c.offset_m.y))
+    });
+    if let Some(s) = dev.sim.take() {
+        s.stop();
+    }
+    Ok(RunReport { exit, final_state, touchdown_m, transitions })
+}
