@@ -116,7 +116,17 @@ pub enum EstimateError {
     OutOfRange(f64),
     #[error("estimate is behind the pattern")]
     BehindPattern,
+    #[error("three spots fit more than one pose")]
+    Ambiguous,
+    #[error("three-spot pose too uncertain (σ = {std_m:.3} m)")]
+    Uncertain { std_m: f64 },
 }
+
+/// Three-spot fits that pass the gate must agree within this share of the distance.
+const THREE_SPOT_AGREEMENT: f64 = 0.05;
+/// A three-spot pose is used only when its 1σ position error is below this share of the
+/// distance (so that 3σ stays within 10 %).
+const THREE_SPOT_MAX_STD: f64 = 0.033;
 
 /// The estimator: configuration plus nothing else — each frame is independent.
 #[derive(Debug, Clone)]
@@ -254,24 +264,23 @@ impl Estimator {
             ([Led::L, Led::T, Led::F], [left, upper, lower]),
             ([Led::R, Led::T, Led::F], [right, upper_l, lower_l]),
         ];
+        // Every hypothesis and every P3P branch is refined; all fits that pass the gate
+        // must agree, otherwise the frame is ambiguous.
         let mut best: Option<(refine::Refined, [Led; 3], [Vector2<f64>; 3])> = None;
+        let mut passing = [Vector3::zeros(); 16];
+        let mut n_passing = 0;
         for (leds, px) in hypotheses {
             let cam = &self.cfg.camera;
             let image = px.map(|p| cam.normalize(p.x, p.y));
             let world = leds.map(Led::position_m);
             let bearings = image.map(|m| Vector3::new(m.x, m.y, 1.0).normalize());
             let problem = Problem { world: &world, image: &image, sigma_norm: self.sigma_norm, down_prior: prior };
-            let candidates = p3p::solve(&bearings, &world);
-            let Some(start) = candidates
-                .as_slice()
-                .iter()
-                .map(|c| (refine::cost(&problem, c), *c))
-                .filter(|(c, p)| c.is_finite() && p.centre.x > 0.0)
-                .min_by(|a, b| a.0.total_cmp(&b.0))
-            else {
-                continue;
-            };
-            if let Some(r) = refine::refine(&problem, start.1, self.cfg.max_iterations) {
+            for start in p3p::solve(&bearings, &world).as_slice().iter().filter(|p| p.centre.x > 0.0) {
+                let Some(r) = refine::refine(&problem, *start, self.cfg.max_iterations) else { continue };
+                if r.chi2 <= self.cfg.max_chi2 && n_passing < passing.len() {
+                    passing[n_passing] = r.pose.centre;
+                    n_passing += 1;
+                }
                 if best.as_ref().is_none_or(|b| r.chi2 < b.0.chi2) {
                     best = Some((r, leds, px));
                 }
@@ -280,6 +289,14 @@ impl Estimator {
         let (r, leds, px) = best.ok_or(EstimateError::NoSolution)?;
         if r.chi2 > self.cfg.max_chi2 {
             return Err(EstimateError::Outlier { chi2: r.chi2 });
+        }
+        let d = r.pose.centre.norm();
+        if passing[..n_passing].iter().any(|c| (c - r.pose.centre).norm() > THREE_SPOT_AGREEMENT * d) {
+            return Err(EstimateError::Ambiguous);
+        }
+        let std = Vector3::new(r.covariance[(0, 0)], r.covariance[(1, 1)], r.covariance[(2, 2)]).map(f64::sqrt);
+        if std.norm() > THREE_SPOT_MAX_STD * d {
+            return Err(EstimateError::Uncertain { std_m: std.norm() });
         }
         // Confidence needs all four; the missing spot is predicted from the pose.
         let mut full = [Vector2::zeros(); 4];

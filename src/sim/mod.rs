@@ -7,4 +7,5 @@ pub mod metrics;
 pub mod montecarlo;
 pub mod quad;
 pub mod scenario;
+pub mod synthetic;
 pub mod world;

@@ -1,0 +1,235 @@
+//! Accuracy targets of the pose estimator on synthetic frames (see docs/estimator.md).
+//! Run with `--nocapture` to see the numbers.
+
+use irland::estimate::geometry::{camera_down_vector, CameraModel, Led};
+use irland::estimate::identify::Spot;
+use irland::estimate::p3p::PoseCandidate;
+use irland::estimate::refine::{fisher_information, refine, Problem};
+use irland::estimate::{Estimator, EstimatorConfig, Method, Observation};
+use irland::sim::synthetic::{draw, Case};
+use nalgebra::{Vector2, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+const CASES: usize = 2000;
+
+fn cases(seed: u64) -> Vec<Case> {
+    let cam = CameraModel::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut out = Vec::new();
+    while out.len() < CASES {
+        if let Some(c) = draw(&cam, irland::sim::synthetic::OPERATING_HALF_ANGLE_DEG, &mut rng) {
+            out.push(c);
+        }
+    }
+    out
+}
+
+fn observation(slots: [Option<irland_hal::camera::Blob>; 4]) -> Observation {
+    Observation {
+        spots: slots.map(|s| s.map(|b| Spot { u_px: b.u_px as f64, v_px: b.v_px as f64 })),
+        ..Observation::default()
+    }
+}
+
+fn percentile(v: &mut [f64], p: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * p).round() as usize]
+}
+
+/// The ML optimum on the same frame: Gauss–Newton started at the true pose.
+fn oracle(case: &Case, slots: &[Option<irland_hal::camera::Blob>; 4], sigma_norm: f64) -> Vector3<f64> {
+    let cam = CameraModel::default();
+    // Match blobs to LEDs by nearness to the ideal image (the oracle knows the truth).
+    let image: Vec<Vector2<f64>> = case
+        .ideal_px
+        .iter()
+        .map(|p| {
+            let b = slots.iter().flatten().min_by(|a, b| {
+                let da = (Vector2::new(a.u_px as f64, a.v_px as f64) - p).norm();
+                let db = (Vector2::new(b.u_px as f64, b.v_px as f64) - p).norm();
+                da.total_cmp(&db)
+            });
+            let b = b.expect("four blobs");
+            cam.normalize(b.u_px as f64, b.v_px as f64)
+        })
+        .collect();
+    let world: Vec<_> = [Led::L, Led::R, Led::T, Led::F].iter().map(|l| l.position_m()).collect();
+    let problem = Problem { world: &world, image: &image, sigma_norm, down_prior: None };
+    let truth = PoseCandidate { rotation: case.camera_from_pattern, centre: case.centre_m };
+    refine(&problem, truth, 20).expect("refines").pose.centre
+}
+
+struct Run {
+    median_pct: f64,
+    p95_pct: f64,
+    oracle_median_pct: f64,
+    oracle_p95_pct: f64,
+    mse_over_crb: f64,
+    rejected: usize,
+}
+
+fn run_refined(sigma_px: f64, seed: u64) -> Run {
+    let cases = cases(seed);
+    let cfg = EstimatorConfig { pixel_sigma_px: sigma_px, ..EstimatorConfig::default() };
+    let est = Estimator::new(cfg);
+    let sigma_eff = (sigma_px * sigma_px + 1.0 / 12.0).sqrt();
+    let sigma_norm = sigma_eff / cfg.camera.focal_px;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed + 1);
+    let (mut errs, mut oracle_errs) = (Vec::new(), Vec::new());
+    let (mut sq, mut crb) = (0.0, 0.0);
+    let mut rejected = 0;
+    let world: Vec<_> = [Led::L, Led::R, Led::T, Led::F].iter().map(|l| l.position_m()).collect();
+    for c in &cases {
+        let slots = c.frame(sigma_px, &mut rng);
+        let d = c.centre_m.norm();
+        let image: Vec<_> = c.ideal_px.iter().map(|p| CameraModel::default().normalize(p.x, p.y)).collect();
+        let fim = fisher_information(
+            &Problem { world: &world, image: &image, sigma_norm, down_prior: None },
+            &PoseCandidate { rotation: c.camera_from_pattern, centre: c.centre_m },
+        )
+        .unwrap();
+        let cov = fim.cholesky().unwrap().inverse();
+        let bound = cov[(0, 0)] + cov[(1, 1)] + cov[(2, 2)];
+        oracle_errs.push((oracle(c, &slots, sigma_norm) - c.centre_m).norm() / d * 100.0);
+        match est.estimate(&observation(slots)) {
+            Ok(e) => {
+                let err = (e.position_m - c.centre_m).norm();
+                errs.push(err / d * 100.0);
+                sq += err * err;
+                crb += bound;
+            }
+            Err(_) => rejected += 1,
+        }
+    }
+    Run {
+        median_pct: percentile(&mut errs.clone(), 0.5),
+        p95_pct: percentile(&mut errs, 0.95),
+        oracle_median_pct: percentile(&mut oracle_errs.clone(), 0.5),
+        oracle_p95_pct: percentile(&mut oracle_errs, 0.95),
+        mse_over_crb: sq / crb,
+        rejected,
+    }
+}
+
+fn check_refined(sigma: f64) {
+    let r = run_refined(sigma, 7);
+    println!(
+        "refined σ={sigma} px: median {:.2} % p95 {:.2} % | ML optimum median {:.2} % p95 {:.2} % | MSE/CRB {:.3} | rejected {}/{CASES}",
+        r.median_pct, r.p95_pct, r.oracle_median_pct, r.oracle_p95_pct, r.mse_over_crb, r.rejected
+    );
+    assert!(r.median_pct <= 1.1 * r.oracle_median_pct, "median {} vs optimum {}", r.median_pct, r.oracle_median_pct);
+    assert!(r.p95_pct <= 1.1 * r.oracle_p95_pct, "p95 {} vs optimum {}", r.p95_pct, r.oracle_p95_pct);
+    assert!(r.mse_over_crb <= 1.1, "MSE/CRB = {}", r.mse_over_crb);
+    assert!(r.rejected as f64 <= 0.02 * CASES as f64, "{} clean frames rejected", r.rejected);
+}
+
+#[test]
+fn refined_reaches_the_ml_optimum_at_half_a_pixel() {
+    check_refined(0.5);
+}
+
+#[test]
+fn refined_reaches_the_ml_optimum_at_one_and_a_half_pixels() {
+    check_refined(1.5);
+}
+
+#[test]
+fn paper_method_is_within_five_percent_median() {
+    let cases = cases(11);
+    let est = Estimator::new(EstimatorConfig { method: Method::Paper, ..EstimatorConfig::default() });
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let mut errs = Vec::new();
+    let mut rejected = 0;
+    for c in &cases {
+        match est.estimate(&observation(c.frame(0.5, &mut rng))) {
+            Ok(e) => errs.push((e.position_m - c.centre_m).norm() / c.centre_m.norm() * 100.0),
+            Err(_) => rejected += 1,
+        }
+    }
+    let median = percentile(&mut errs.clone(), 0.5);
+    let p95 = percentile(&mut errs, 0.95);
+    println!("paper σ=0.5 px: median {median:.2} % p95 {p95:.2} % rejected {rejected}/{CASES}");
+    assert!(median <= 5.0, "median {median} %");
+}
+
+#[test]
+fn reflections_are_flagged() {
+    let cases = cases(21);
+    let est = Estimator::new(EstimatorConfig::default());
+    let mut rng = ChaCha8Rng::seed_from_u64(22);
+    let (mut flagged, mut bad_valid, mut clean_rejected) = (0, 0, 0);
+    use rand::RngExt;
+    for c in &cases {
+        let clean = c.frame(0.5, &mut rng);
+        if est.estimate(&observation(clean)).is_err() {
+            clean_rejected += 1;
+        }
+        // One blob replaced by a reflection far (> 40 px) from every LED image.
+        let mut slots = clean;
+        let victim = rng.random_range(0..4);
+        let spot = loop {
+            let p = Vector2::new(rng.random_range(0.0..1023.0), rng.random_range(0.0..767.0));
+            if c.ideal_px.iter().all(|q| (q - p).norm() > 40.0) {
+                break p;
+            }
+        };
+        slots[victim] = Some(irland_hal::camera::Blob { u_px: spot.x as u16, v_px: spot.y as u16, size: 3 });
+        match est.estimate(&observation(slots)) {
+            Err(_) => flagged += 1,
+            Ok(e) if (e.position_m - c.centre_m).norm() > 0.2 * c.centre_m.norm() => bad_valid += 1,
+            Ok(_) => {}
+        }
+    }
+    let n = CASES as f64;
+    println!(
+        "reflections: flagged {:.1} %, valid with > 20 % error {:.2} % of all frames; clean frames rejected {:.2} %",
+        100.0 * flagged as f64 / n,
+        100.0 * bad_valid as f64 / n,
+        100.0 * clean_rejected as f64 / n
+    );
+    assert!(flagged as f64 >= 0.9 * n);
+    assert!(bad_valid as f64 <= 0.005 * n);
+    assert!(clean_rejected as f64 <= 0.02 * n);
+}
+
+#[test]
+fn three_blobs_with_the_imu_prior_are_rejected_or_within_ten_percent() {
+    let cases = cases(31);
+    let est = Estimator::new(EstimatorConfig::default());
+    let mut rng = ChaCha8Rng::seed_from_u64(32);
+    let (mut accepted, mut beyond) = (0, 0);
+    use rand::RngExt;
+    for c in &cases {
+        let mut slots = c.frame(0.5, &mut rng);
+        let drop = rng.random_range(0..4);
+        slots[drop] = None;
+        // The prior: the camera's true down vector, as IMU + servos would give it,
+        // expressed as roll/pitch of a camera with zero servo angles, plus 1° noise.
+        let down = c.camera_from_pattern * Vector3::new(0.0, 0.0, -1.0);
+        let (pitch, roll) = down_to_roll_pitch(&down);
+        let noise = 1f64.to_radians();
+        let mut obs = observation(slots);
+        obs.attitude_rad = Some((roll + rng.random_range(-noise..noise), pitch + rng.random_range(-noise..noise)));
+        if let Ok(e) = est.estimate(&obs) {
+            accepted += 1;
+            if (e.position_m - c.centre_m).norm() > 0.1 * c.centre_m.norm() {
+                beyond += 1;
+            }
+        }
+        // Without the prior three blobs are always rejected.
+        assert!(est.estimate(&observation(slots)).is_err());
+    }
+    println!("three blobs + IMU prior: accepted {accepted}/{CASES}, of those {beyond} beyond 10 % error");
+    assert!(beyond as f64 <= 0.01 * accepted.max(1) as f64, "{beyond} of {accepted}");
+}
+
+/// Roll and pitch that make `camera_down_vector(roll, pitch, 0, 0)` equal `down`.
+fn down_to_roll_pitch(down: &Vector3<f64>) -> (f64, f64) {
+    // camera_down_vector = (sr·cp, cr·cp, −sp) in camera axes for zero servo angles.
+    let pitch = (-down.z).asin();
+    let roll = down.x.atan2(down.y);
+    let check = camera_down_vector(roll, pitch, 0.0, 0.0);
+    assert!((check - down).norm() < 1e-9, "{check:?} vs {down:?}");
+    (pitch, roll)
+}
