@@ -234,14 +234,17 @@ impl Estimator {
         // Solve with L, R, F (the best-conditioned triple); T ranks the branches.
         let candidates =
             p3p::solve(&[bearing(&image[0]), bearing(&image[1]), bearing(&image[3])], &[world[0], world[1], world[3]]);
-        let problem = Problem { world: &world, image: &image, sigma_norm: self.sigma_norm, down_prior: prior };
+        // The branches fit L, R, F exactly, so T's reprojection (and the prior) ranks them.
+        let t_only =
+            Problem { world: &world[2..3], image: &image[2..3], sigma_norm: self.sigma_norm, down_prior: prior };
         let start = candidates
             .as_slice()
             .iter()
-            .map(|c| (refine::cost(&problem, c), *c))
+            .map(|c| (refine::cost(&t_only, c), *c))
             .filter(|(c, _)| c.is_finite())
             .min_by(|a, b| a.0.total_cmp(&b.0))?
             .1;
+        let problem = Problem { world: &world, image: &image, sigma_norm: self.sigma_norm, down_prior: prior };
         let r = refine::refine(&problem, start, self.cfg.max_iterations)?;
         Some((r, r.chi2))
     }
@@ -294,7 +297,7 @@ impl Estimator {
         if passing[..n_passing].iter().any(|c| (c - r.pose.centre).norm() > THREE_SPOT_AGREEMENT * d) {
             return Err(EstimateError::Ambiguous);
         }
-        let std = Vector3::new(r.covariance[(0, 0)], r.covariance[(1, 1)], r.covariance[(2, 2)]).map(f64::sqrt);
+        let std = r.position_variance_m2.map(f64::sqrt);
         if std.norm() > THREE_SPOT_MAX_STD * d {
             return Err(EstimateError::Uncertain { std_m: std.norm() });
         }
@@ -314,12 +317,11 @@ impl Estimator {
 
     fn finish(&self, r: &refine::Refined, id: &Identified, obs: &Observation, used: usize) -> Estimate {
         let pose: &PoseCandidate = &r.pose;
-        let cov = r.covariance;
         let residual_dims = (2 * used) as f64;
         Estimate {
             position_m: pose.centre,
             yaw_rad: body_yaw_from_camera(&pose.rotation, obs.pan_rad, obs.tilt_rad),
-            position_std_m: Vector3::new(cov[(0, 0)].sqrt(), cov[(1, 1)].sqrt(), cov[(2, 2)].sqrt()),
+            position_std_m: r.position_variance_m2.map(f64::sqrt),
             residual_px: (r.chi2 / residual_dims).sqrt() * self.sigma_norm * self.cfg.camera.focal_px,
             confidence: paper::confidence(&pose.centre, id, self.rho),
             spots_used: used,

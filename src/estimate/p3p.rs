@@ -160,6 +160,10 @@ fn align_three(cam: &[Vector3<f64>; 3], world: &[Vector3<f64>; 3]) -> Option<Pos
     Some(PoseCandidate { rotation, centre })
 }
 
+/// A singular member D₀ of the pencil with its null vector and an orthonormal basis of
+/// the plane orthogonal to it.
+type Degenerate = (Matrix3<f64>, Vector3<f64>, Vector3<f64>, Vector3<f64>);
+
 /// Solves P3P for unit bearing vectors `bearings` of the pattern points `world`.
 pub fn solve(bearings: &[Vector3<f64>; 3], world: &[Vector3<f64>; 3]) -> Candidates {
     let mut out = Candidates::new();
@@ -185,11 +189,27 @@ pub fn solve(bearings: &[Vector3<f64>; 3], world: &[Vector3<f64>; 3]) -> Candida
     let c1 = 0.5 * (fp - fm) - f3;
     let (gammas, ng) = real_cubic_roots(f3, c2, c1, f0);
 
+    // Every solution lies on the two planes of *any* degenerate member of the pencil, so
+    // one root suffices: the one whose factorisation is best conditioned.
+    let mut chosen: Option<Degenerate> = None;
+    let mut best_disc = f64::NEG_INFINITY;
     for &gamma in &gammas[..ng] {
         let d0 = d1 + d2 * gamma;
         let Some(n) = null_vector(&d0) else { continue };
         let u = orthogonal_unit(&n);
         let v = n.cross(&u);
+        let (q11, q12, q22) = (u.dot(&(d0 * u)), u.dot(&(d0 * v)), v.dot(&(d0 * v)));
+        let scale = q11.abs().max(q22.abs()).max(q12.abs());
+        if scale == 0.0 {
+            continue;
+        }
+        let disc = (q12 * q12 - q11 * q22) / (scale * scale);
+        if disc > best_disc {
+            best_disc = disc;
+            chosen = Some((d0, n, u, v));
+        }
+    }
+    if let Some((d0, n, u, v)) = chosen {
         let (planes, np) = null_directions_in_plane(&d0, &u, &v);
         for d in &planes[..np] {
             let (dirs, nd) = null_directions_in_plane(&d2, &n, d);

@@ -5,7 +5,7 @@
 //! `p_cam = exp([δ]×) R (p − C)`. Residuals are in normalised image units divided by the
 //! pixel noise, so the cost is a χ² and (JᵀJ)⁻¹ is the pose covariance.
 
-use nalgebra::{Matrix3, Matrix6, Rotation3, Vector2, Vector3, Vector6};
+use nalgebra::{Matrix6, Rotation3, Vector2, Vector3};
 
 use super::p3p::PoseCandidate;
 
@@ -27,124 +27,192 @@ pub struct Refined {
     pub pose: PoseCandidate,
     /// Sum of squared whitened residuals (χ²).
     pub chi2: f64,
-    /// Covariance of (C, δ).
-    pub covariance: Matrix6<f64>,
+    /// Variances of the camera centre's x, y, z (diagonal of (JᵀJ)⁻¹), m².
+    pub position_variance_m2: Vector3<f64>,
 }
 
-fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
-    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
+/// Cholesky factor of a 6×6 symmetric positive-definite matrix. Written out because the
+/// generic factorisation and inverse cost ~0.4 µs of the 1.5 µs frame budget.
+#[derive(Debug, Clone, Copy)]
+struct Cholesky6 {
+    l: [[f64; 6]; 6],
+}
+
+impl Cholesky6 {
+    fn new(a: &[[f64; 6]; 6]) -> Option<Self> {
+        let mut l = [[0.0; 6]; 6];
+        for i in 0..6 {
+            for j in 0..=i {
+                let dot: f64 = l[i][..j].iter().zip(&l[j][..j]).map(|(x, y)| x * y).sum();
+                let sum = a[j][i] - dot;
+                if i == j {
+                    if !(sum > 0.0 && sum.is_finite()) {
+                        return None;
+                    }
+                    l[i][i] = sum.sqrt();
+                } else {
+                    l[i][j] = sum / l[j][j];
+                }
+            }
+        }
+        Some(Cholesky6 { l })
+    }
+
+    fn solve(&self, b: &[f64; 6]) -> [f64; 6] {
+        let l = &self.l;
+        let mut y = [0.0; 6];
+        for i in 0..6 {
+            let dot: f64 = l[i][..i].iter().zip(&y[..i]).map(|(a, b)| a * b).sum();
+            y[i] = (b[i] - dot) / l[i][i];
+        }
+        let mut x = [0.0; 6];
+        for i in (0..6).rev() {
+            let dot: f64 = (i + 1..6).map(|k| l[k][i] * x[k]).sum();
+            x[i] = (y[i] - dot) / l[i][i];
+        }
+        x
+    }
+
+    /// Diagonal entry `i` of the inverse.
+    fn inverse_diagonal(&self, i: usize) -> f64 {
+        let mut e = [0.0; 6];
+        e[i] = 1.0;
+        self.solve(&e)[i]
+    }
 }
 
 /// χ² of a pose, or infinity when a point is behind the camera.
 pub fn cost(p: &Problem, pose: &PoseCandidate) -> f64 {
-    let mut chi2 = 0.0;
-    for (w, m) in p.world.iter().zip(p.image) {
-        let pc = pose.rotation * (w - pose.centre);
-        if pc.z <= 1e-6 {
-            return f64::INFINITY;
-        }
-        let r = Vector2::new(pc.x / pc.z, pc.y / pc.z) - m;
-        chi2 += r.norm_squared() / (p.sigma_norm * p.sigma_norm);
-    }
-    if let Some((down, sigma)) = p.down_prior {
-        let r = pose.rotation * Vector3::new(0.0, 0.0, -1.0) - down;
-        chi2 += r.norm_squared() / (sigma * sigma);
-    }
-    chi2
+    linearize(p, pose, false).map_or(f64::INFINITY, |l| l.chi2)
 }
 
-fn normal_equations(p: &Problem, pose: &PoseCandidate) -> Option<(Matrix6<f64>, Vector6<f64>)> {
-    let mut h = Matrix6::zeros();
-    let mut g = Vector6::zeros();
+/// Normal equations (JᵀJ, Jᵀr) and χ² at one pose (upper triangle of JᵀJ filled).
+struct Linearization {
+    h: [[f64; 6]; 6],
+    g: [f64; 6],
+    chi2: f64,
+}
+
+/// Adds one whitened residual `r` with Jacobian row `j` to the normal equations.
+fn accumulate(h: &mut [[f64; 6]; 6], g: &mut [f64; 6], j: &[f64; 6], r: f64) {
+    for a in 0..6 {
+        g[a] += j[a] * r;
+        for b in a..6 {
+            h[a][b] += j[a] * j[b];
+        }
+    }
+}
+
+/// One pass over the residuals. Jacobian rows, for a projection row `a` (d(x or y)/d p_cam):
+/// w.r.t. C it is −Rᵀa, w.r.t. the rotation increment δ it is p_cam × a.
+fn linearize(p: &Problem, pose: &PoseCandidate, with_jacobian: bool) -> Option<Linearization> {
+    let mut h = [[0.0; 6]; 6];
+    let mut g = [0.0; 6];
+    let mut chi2 = 0.0;
     let inv_s = 1.0 / p.sigma_norm;
+    let rt = pose.rotation.transpose();
     for (w, m) in p.world.iter().zip(p.image) {
         let pc = pose.rotation * (w - pose.centre);
         if pc.z <= 1e-6 {
             return None;
         }
         let iz = 1.0 / pc.z;
-        let x = pc.x * iz;
-        let y = pc.y * iz;
-        // d(x,y)/d p_cam
-        let dproj = nalgebra::Matrix2x3::new(iz, 0.0, -x * iz, 0.0, iz, -y * iz);
-        let dc = -pose.rotation;
-        let dd = -skew(&pc);
-        let mut j = nalgebra::Matrix2x6::zeros();
-        j.fixed_view_mut::<2, 3>(0, 0).copy_from(&(dproj * dc));
-        j.fixed_view_mut::<2, 3>(0, 3).copy_from(&(dproj * dd));
-        j *= inv_s;
-        let r = (Vector2::new(x, y) - m) * inv_s;
-        h += j.transpose() * j;
-        g += j.transpose() * r;
+        let (x, y) = (pc.x * iz, pc.y * iz);
+        let (rx, ry) = ((x - m.x) * inv_s, (y - m.y) * inv_s);
+        chi2 += rx * rx + ry * ry;
+        if with_jacobian {
+            for (a, r) in [(Vector3::new(iz, 0.0, -x * iz), rx), (Vector3::new(0.0, iz, -y * iz), ry)] {
+                let jc = -(rt * a) * inv_s;
+                let jd = pc.cross(&a) * inv_s;
+                accumulate(&mut h, &mut g, &[jc.x, jc.y, jc.z, jd.x, jd.y, jd.z], r);
+            }
+        }
     }
     if let Some((down, sigma)) = p.down_prior {
         let rz = pose.rotation * Vector3::new(0.0, 0.0, -1.0);
         let r = (rz - down) / sigma;
-        let jd = -skew(&rz) / sigma;
-        let mut j = nalgebra::Matrix3x6::zeros();
-        j.fixed_view_mut::<3, 3>(0, 3).copy_from(&jd);
-        h += j.transpose() * j;
-        g += j.transpose() * r;
+        chi2 += r.norm_squared();
+        if with_jacobian {
+            // d(exp([δ]×) R e)/dδ = −[Re]×: row k is −(e_k × … ), written out per axis.
+            let rows = [Vector3::new(0.0, rz.z, -rz.y), Vector3::new(-rz.z, 0.0, rz.x), Vector3::new(rz.y, -rz.x, 0.0)];
+            for (k, row) in rows.iter().enumerate() {
+                let jd = row / sigma;
+                accumulate(&mut h, &mut g, &[0.0, 0.0, 0.0, jd.x, jd.y, jd.z], r[k]);
+            }
+        }
     }
-    Some((h, g))
+    Some(Linearization { h, g, chi2 })
 }
 
-fn apply(pose: &PoseCandidate, step: &Vector6<f64>) -> PoseCandidate {
-    let dc = step.fixed_rows::<3>(0).into_owned();
-    let dr = step.fixed_rows::<3>(3).into_owned();
+fn apply(pose: &PoseCandidate, step: &[f64; 6]) -> PoseCandidate {
+    let dc = Vector3::new(step[0], step[1], step[2]);
+    let dr = Vector3::new(step[3], step[4], step[5]);
     PoseCandidate { rotation: Rotation3::from_scaled_axis(dr).into_inner() * pose.rotation, centre: pose.centre + dc }
 }
 
-/// Refines `start` with damped Gauss–Newton; `None` if the problem is degenerate.
+/// χ² decrease below which the refinement stops: a thousandth of one residual's
+/// variance, far below what the noise can resolve.
+const CONVERGED_CHI2: f64 = 1e-3;
+/// A Gauss–Newton step predicted to gain less than this is the last one: the error it
+/// leaves is second order in a step that is already within a few σ.
+const FINAL_STEP_CHI2: f64 = 4.0;
+
+/// Refines `start` with damped Gauss–Newton (Levenberg–Marquardt); `None` if the problem
+/// is degenerate.
 pub fn refine(p: &Problem, start: PoseCandidate, max_iterations: usize) -> Option<Refined> {
     let mut pose = start;
-    let mut chi2 = cost(p, &pose);
-    if !chi2.is_finite() {
-        return None;
-    }
-    let mut damping = 1e-6;
+    let mut lin = linearize(p, &pose, true)?;
+    let mut chol = Cholesky6::new(&lin.h)?;
+    let mut damping = 0.0;
     for _ in 0..max_iterations {
-        let (h, g) = normal_equations(p, &pose)?;
-        let mut improved = false;
-        for _ in 0..4 {
-            let mut hd = h;
-            for i in 0..6 {
-                hd[(i, i)] *= 1.0 + damping;
-            }
-            let step = -hd.cholesky()?.solve(&g);
-            let candidate = apply(&pose, &step);
-            let c = cost(p, &candidate);
-            if c < chi2 {
-                let converged = chi2 - c < 1e-10 * (1.0 + chi2) || step.norm() < 1e-10;
-                pose = candidate;
-                chi2 = c;
-                damping = (damping * 0.1).max(1e-9);
-                improved = true;
-                if converged {
-                    let (h, _) = normal_equations(p, &pose)?;
-                    return finish(pose, chi2, h);
-                }
-                break;
-            }
-            damping *= 10.0;
-        }
-        if !improved {
+        let delta = chol.solve(&lin.g).map(|v| -v);
+        // Predicted χ² decrease of the Gauss–Newton step: −gᵀδ. Once it is far below
+        // what the noise resolves, the pose is the optimum.
+        let predicted: f64 = -lin.g.iter().zip(&delta).map(|(g, d)| g * d).sum::<f64>();
+        if damping == 0.0 && predicted < CONVERGED_CHI2 {
             break;
         }
+        let candidate = apply(&pose, &delta);
+        if damping == 0.0 && predicted < FINAL_STEP_CHI2 {
+            // Started within the noise of the optimum (as from a P3P solution): after this
+            // step the remaining error is second order, so only the χ² is needed.
+            let chi2 = cost(p, &candidate);
+            if chi2 <= lin.chi2 {
+                pose = candidate;
+                lin.chi2 = chi2;
+                break;
+            }
+        }
+        match linearize(p, &candidate, true) {
+            Some(l) if l.chi2 <= lin.chi2 => {
+                pose = candidate;
+                lin = l;
+                damping = 0.0;
+                chol = Cholesky6::new(&lin.h)?;
+            }
+            _ => {
+                // The step overshot: Levenberg–Marquardt damping on the same linearisation.
+                damping = if damping == 0.0 { 1e-4 } else { damping * 10.0 };
+                let mut hd = lin.h;
+                for (i, row) in hd.iter_mut().enumerate() {
+                    row[i] *= 1.0 + damping;
+                }
+                chol = Cholesky6::new(&hd)?;
+            }
+        }
     }
-    let (h, _) = normal_equations(p, &pose)?;
-    finish(pose, chi2, h)
+    if damping != 0.0 {
+        chol = Cholesky6::new(&lin.h)?;
+    }
+    let position_variance_m2 =
+        Vector3::new(chol.inverse_diagonal(0), chol.inverse_diagonal(1), chol.inverse_diagonal(2));
+    Some(Refined { pose, chi2: lin.chi2, position_variance_m2 })
 }
 
-fn finish(pose: PoseCandidate, chi2: f64, h: Matrix6<f64>) -> Option<Refined> {
-    let covariance = h.cholesky()?.inverse();
-    Some(Refined { pose, chi2, covariance })
-}
-
-/// Fisher information of the four-point problem at the true pose (for the Cramér–Rao
-/// bound): (JᵀJ)/σ² with the same parameterisation as the refinement.
+/// Fisher information of the problem at the true pose (for the Cramér–Rao bound): JᵀJ
+/// with the whitened residuals, in the refinement's parameterisation.
 pub fn fisher_information(p: &Problem, truth: &PoseCandidate) -> Option<Matrix6<f64>> {
-    normal_equations(p, truth).map(|(h, _)| h)
+    linearize(p, truth, true).map(|l| Matrix6::from_fn(|a, b| if a <= b { l.h[a][b] } else { l.h[b][a] }))
 }
 
 #[cfg(test)]

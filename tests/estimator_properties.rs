@@ -1,0 +1,132 @@
+//! Property tests of the estimator over the operating range, and its allocation-free
+//! per-frame path.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use irland::estimate::geometry::CameraModel;
+use irland::estimate::identify::Spot;
+use irland::estimate::{Estimator, EstimatorConfig, Method, Observation};
+use irland::sim::synthetic::{draw, OPERATING_HALF_ANGLE_DEG};
+use proptest::prelude::*;
+use rand::SeedableRng;
+
+/// Counts allocations made by the thread that enabled counting.
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+thread_local!(static COUNTING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) });
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.with(|c| c.get()) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn exact_observation(seed: u64, order: [usize; 4]) -> Option<(Observation, nalgebra::Vector3<f64>)> {
+    let cam = CameraModel::default();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let c = draw(&cam, OPERATING_HALF_ANGLE_DEG, &mut rng)?;
+    let mut spots = [None; 4];
+    for (slot, &k) in order.iter().enumerate() {
+        spots[slot] = Some(Spot { u_px: c.ideal_px[k].x, v_px: c.ideal_px[k].y });
+    }
+    Some((Observation { spots, ..Observation::default() }, c.centre_m))
+}
+
+fn permutation() -> impl Strategy<Value = [usize; 4]> {
+    Just([0usize, 1, 2, 3]).prop_shuffle().prop_map(|v| [v[0], v[1], v[2], v[3]])
+}
+
+proptest! {
+    #[test]
+    fn noise_free_frames_recover_the_pose_in_any_slot_order(seed in 0u64..100_000, order in permutation()) {
+        if let Some((obs, centre)) = exact_observation(seed, order) {
+            let e = Estimator::new(EstimatorConfig::default()).estimate(&obs).expect("exact frames are valid");
+            prop_assert!((e.position_m - centre).norm() < 1e-4, "error {} m", (e.position_m - centre).norm());
+            let (reordered, _) = exact_observation(seed, [0, 1, 2, 3]).unwrap();
+            let again = Estimator::new(EstimatorConfig::default()).estimate(&reordered).unwrap();
+            prop_assert!((again.position_m - e.position_m).norm() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn arbitrary_input_never_panics_nor_gives_non_finite_valid_poses(
+        raw in proptest::collection::vec(proptest::option::of((-1e4f64..1e4, -1e4f64..1e4)), 4),
+        nan_slot in 0usize..8,
+        method in prop_oneof![Just(Method::Refined), Just(Method::Paper)],
+    ) {
+        let mut spots = [None; 4];
+        for (i, s) in raw.iter().enumerate() {
+            spots[i] = s.map(|(u, v)| Spot { u_px: u, v_px: v });
+        }
+        if nan_slot < 4 {
+            spots[nan_slot] = Some(Spot { u_px: f64::NAN, v_px: 1.0 });
+        }
+        let obs = Observation { spots, attitude_rad: Some((0.0, 0.1)), ..Observation::default() };
+        if let Ok(e) = Estimator::new(EstimatorConfig { method, ..EstimatorConfig::default() }).estimate(&obs) {
+            prop_assert!(e.position_m.iter().all(|v| v.is_finite()) && e.yaw_rad.is_finite());
+            prop_assert!(e.confidence >= 50.0);
+        }
+    }
+}
+
+#[test]
+fn degenerate_geometry_is_an_error() {
+    let est = Estimator::new(EstimatorConfig::default());
+    let s = |u: f64, v: f64| Some(Spot { u_px: u, v_px: v });
+    let collinear = Observation {
+        spots: [s(100.0, 300.0), s(200.0, 300.0), s(300.0, 300.0), s(400.0, 300.0)],
+        ..Default::default()
+    };
+    assert!(est.estimate(&collinear).is_err());
+    let coincident = Observation {
+        spots: [s(100.0, 300.0), s(100.0, 300.0), s(300.0, 200.0), s(400.0, 300.0)],
+        ..Default::default()
+    };
+    assert!(est.estimate(&coincident).is_err());
+    let empty = Observation::default();
+    assert!(est.estimate(&empty).is_err());
+}
+
+#[test]
+fn the_per_frame_path_does_not_allocate() {
+    let cam = CameraModel::default();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let mut frames = Vec::new();
+    while frames.len() < 200 {
+        if let Some(c) = draw(&cam, OPERATING_HALF_ANGLE_DEG, &mut rng) {
+            let slots = c.frame(0.5, &mut rng);
+            let mut o = Observation {
+                spots: slots.map(|s| s.map(|b| Spot { u_px: b.u_px as f64, v_px: b.v_px as f64 })),
+                ..Observation::default()
+            };
+            if frames.len() % 2 == 1 {
+                o.spots[0] = None; // three spots
+                o.attitude_rad = Some((0.01, 0.02));
+            }
+            frames.push(o);
+        }
+    }
+    for method in [Method::Refined, Method::Paper] {
+        let est = Estimator::new(EstimatorConfig { method, ..EstimatorConfig::default() });
+        ALLOCATIONS.store(0, Ordering::Relaxed);
+        COUNTING.with(|c| c.set(true));
+        let mut valid = 0;
+        for f in &frames {
+            valid += est.estimate(f).is_ok() as usize;
+        }
+        COUNTING.with(|c| c.set(false));
+        assert_eq!(ALLOCATIONS.load(Ordering::Relaxed), 0, "{method:?} allocated");
+        assert!(valid > 50, "{method:?}: only {valid} valid frames");
+    }
+}
