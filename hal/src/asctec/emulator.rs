@@ -85,6 +85,9 @@ pub struct EmulatorCore {
     gesture: Option<(f64, i8)>,
     gesture_released: bool,
     rng: ChaCha8Rng,
+    /// CTRL_INPUT commands and polls received.
+    pub commands_received: u64,
+    pub polls_received: u64,
 }
 
 impl EmulatorCore {
@@ -101,7 +104,14 @@ impl EmulatorCore {
             gesture: None,
             gesture_released: true,
             rng: ChaCha8Rng::seed_from_u64(seed),
+            commands_received: 0,
+            polls_received: 0,
         }
+    }
+
+    /// The last CTRL_INPUT received.
+    pub fn last_command(&self) -> Option<CtrlInput> {
+        self.last_ctrl.map(|(c, _)| c)
     }
 
     pub fn motors_on(&self) -> bool {
@@ -139,10 +149,14 @@ impl EmulatorCore {
         while let Some(msg) = self.decoder.decode(&mut self.rx) {
             match msg {
                 HostMessage::Ctrl(c) => {
+                    self.commands_received += 1;
                     self.last_ctrl = Some((c, now_s));
                     self.update_gesture(now_s);
                 }
-                HostMessage::Poll(mask) => self.answer_poll(mask, &mut out),
+                HostMessage::Poll(mask) => {
+                    self.polls_received += 1;
+                    self.answer_poll(mask, &mut out);
+                }
             }
         }
         let start = 0;

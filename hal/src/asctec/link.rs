@@ -210,8 +210,14 @@ pub async fn run<S, C, Fut>(
                     None => break Err(std::io::Error::new(std::io::ErrorKind::UnexpectedEof, "autopilot port closed")),
                 },
                 _ = shutdown.changed() => {
-                    // Hand control back to the RC pilot before leaving.
-                    let _ = framed.send(HostMessage::Ctrl(RELEASE_TO_RC)).await;
+                    // Hand control back to the RC pilot before leaving: three times, one
+                    // command period apart, so that a corrupted byte cannot lose it.
+                    for _ in 0..3 {
+                        if framed.send(HostMessage::Ctrl(RELEASE_TO_RC)).await.is_err() {
+                            break;
+                        }
+                        tokio::time::sleep(Duration::from_secs_f64(1.0 / cfg.command_rate_hz)).await;
+                    }
                     return;
                 }
             }

@@ -97,9 +97,11 @@ impl State {
             let reg = self.pointer.wrapping_add(i as u8);
             *out = if (Register::DATA + 1..=Register::DATA + 36).contains(&reg) {
                 let k = (reg - Register::DATA - 1) as usize;
-                // A torn read: the sensor refreshed half-way, so the first bytes are from
-                // the old frame and the rest from the new one.
-                let src = if torn && k < 6 { &old } else { &data };
+                // A torn read: the sensor refreshed half-way, so one half of the bytes
+                // is from the old frame. Successive torn reads tear at alternate halves,
+                // as a sensor updating during every read would.
+                let old_half = if self.torn_reads % 2 == 0 { k < 6 } else { k >= 6 };
+                let src = if torn && old_half { &old } else { &data };
                 src.get(k).copied().unwrap_or(0xFF)
             } else if reg == Register::DATA {
                 0x00
