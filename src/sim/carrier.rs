@@ -48,6 +48,9 @@ pub struct Carrier {
     pub speed_mps: f64,
     pub turn_rate_rps: f64,
     elapsed_s: f64,
+    /// sin and cos of the heading, updated with it (the frame transforms run many times
+    /// per physics step).
+    heading_sc: (f64, f64),
 }
 
 impl Carrier {
@@ -60,6 +63,7 @@ impl Carrier {
             speed_mps: 0.0,
             turn_rate_rps: 0.0,
             elapsed_s: 0.0,
+            heading_sc: (0.0, 1.0),
         }
     }
 
@@ -97,7 +101,8 @@ impl Carrier {
         self.speed_mps += (v_t - self.speed_mps).clamp(-dv, dv);
         self.turn_rate_rps += (w_t - self.turn_rate_rps).clamp(-dw, dw);
         self.heading_rad += self.turn_rate_rps * dt;
-        let (s, c) = self.heading_rad.sin_cos();
+        self.heading_sc = self.heading_rad.sin_cos();
+        let (s, c) = self.heading_sc;
         self.axis_w += Vector2::new(c, s) * (self.speed_mps * dt);
     }
 
@@ -113,7 +118,7 @@ impl Carrier {
 
     /// Pattern-frame point → world.
     pub fn pattern_to_world(&self, p: &Vector3<f64>) -> Vector3<f64> {
-        let (s, c) = self.pattern_heading_rad().sin_cos();
+        let (s, c) = (-self.heading_sc.0, -self.heading_sc.1); // heading + π
         let rel = Vector2::new(p.x - self.axis_offset(), p.y);
         let w = self.axis_w + Vector2::new(c * rel.x - s * rel.y, s * rel.x + c * rel.y);
         Vector3::new(w.x, w.y, p.z + self.pattern_height_m())
@@ -121,7 +126,7 @@ impl Carrier {
 
     /// World point → pattern frame.
     pub fn world_to_pattern(&self, w: &Vector3<f64>) -> Vector3<f64> {
-        let (s, c) = self.pattern_heading_rad().sin_cos();
+        let (s, c) = (-self.heading_sc.0, -self.heading_sc.1); // heading + π
         let d = Vector2::new(w.x, w.y) - self.axis_w;
         Vector3::new(c * d.x + s * d.y + self.axis_offset(), -s * d.x + c * d.y, w.z - self.pattern_height_m())
     }
@@ -130,7 +135,7 @@ impl Carrier {
     pub fn velocity_of(&self, p: &Vector3<f64>) -> Vector3<f64> {
         let w = self.pattern_to_world(p);
         let r = Vector2::new(w.x, w.y) - self.axis_w;
-        let (s, c) = self.heading_rad.sin_cos();
+        let (s, c) = self.heading_sc;
         let v = Vector2::new(c, s) * self.speed_mps + Vector2::new(-r.y, r.x) * self.turn_rate_rps;
         Vector3::new(v.x, v.y, 0.0)
     }

@@ -165,8 +165,7 @@ impl Quad {
     }
 
     /// Rotor positions in the world (a "+" layout).
-    pub fn rotor_positions_w(&self, skid_to_rotor: f64) -> [Vector3<f64>; 4] {
-        let r = self.world_from_body();
+    pub fn rotor_positions_w(&self, r: &Matrix3<f64>, skid_to_rotor: f64) -> [Vector3<f64>; 4] {
         let a = self.params.arm_m;
         [Vector3::new(a, 0.0, 0.0), Vector3::new(-a, 0.0, 0.0), Vector3::new(0.0, a, 0.0), Vector3::new(0.0, -a, 0.0)]
             .map(|b| self.position_w + r * b + Vector3::new(0.0, 0.0, skid_to_rotor))
@@ -191,7 +190,10 @@ impl Quad {
         // Battery: current from power ∝ thrust^1.5, ohmic sag.
         let hover = self.weight_n();
         let power = if s.motors_on {
-            self.battery.hover_power_w * (self.thrust_n / hover).max(0.0).powf(1.5) + 2.0
+            {
+                let x = (self.thrust_n / hover).max(0.0);
+                self.battery.hover_power_w * x * x.sqrt() + 2.0
+            }
         } else {
             2.0
         };
@@ -203,8 +205,15 @@ impl Quad {
 
     /// Integrates the translational motion with the given ground-effect ratio, extra
     /// force and wind.
-    pub fn step_motion(&mut self, ge_ratio: f64, wind_w: Vector3<f64>, extra_force_w: Vector3<f64>, dt: f64) {
-        let up = self.world_from_body() * Vector3::new(0.0, 0.0, -1.0);
+    pub fn step_motion(
+        &mut self,
+        r: &Matrix3<f64>,
+        ge_ratio: f64,
+        wind_w: Vector3<f64>,
+        extra_force_w: Vector3<f64>,
+        dt: f64,
+    ) {
+        let up = r * Vector3::new(0.0, 0.0, -1.0);
         let thrust = up * (self.thrust_n * ge_ratio);
         let drag = -(self.velocity_w - wind_w) * (self.params.drag_per_s * self.params.mass_kg);
         let gravity = Vector3::new(0.0, 0.0, -self.weight_n());
@@ -238,14 +247,14 @@ mod tests {
         for _ in 0..2000 {
             s.thrust = hover_stick(&q);
             q.step_actuators(&s, 0.001);
-            q.step_motion(1.0, Vector3::zeros(), Vector3::zeros(), 0.001);
+            q.step_motion(&q.world_from_body(), 1.0, Vector3::zeros(), Vector3::zeros(), 0.001);
         }
         assert!(q.velocity_w.z.abs() < 0.05, "{}", q.velocity_w.z);
         assert!((1800..2400).contains(&hover_stick(&q)), "hover stick {}", hover_stick(&q));
         let mut f = Quad::new(QuadParams::default(), BatteryParams::default(), 1.0);
         for _ in 0..1000 {
             f.step_actuators(&Sticks::default(), 0.001);
-            f.step_motion(1.0, Vector3::zeros(), Vector3::zeros(), 0.001);
+            f.step_motion(&f.world_from_body(), 1.0, Vector3::zeros(), Vector3::zeros(), 0.001);
         }
         // One second of free fall with rotor drag: slower than g·t, faster than 0.9 g·t.
         assert!(f.velocity_w.z < -0.88 * GRAVITY_MPS2 && f.velocity_w.z > -GRAVITY_MPS2, "{}", f.velocity_w.z);
@@ -280,7 +289,7 @@ mod tests {
         q.roll_rad = 5f64.to_radians();
         q.heading_rad = 0.0;
         q.thrust_n = q.weight_n();
-        q.step_motion(1.0, Vector3::zeros(), Vector3::zeros(), 0.01);
+        q.step_motion(&q.world_from_body(), 1.0, Vector3::zeros(), Vector3::zeros(), 0.01);
         // Heading +x, right side down: accelerates to its right, world −y.
         assert!(q.velocity_w.y < 0.0);
     }

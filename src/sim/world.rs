@@ -199,7 +199,8 @@ impl World {
         self.carrier.step(dt, self.carrier_fast);
         self.quad.step_actuators(&sticks, dt);
         self.step_air(dt);
-        let ge = self.ground_effect();
+        let attitude = self.quad.world_from_body();
+        let ge = self.ground_effect(&attitude);
         let noise = self.downwash_noise();
         if let Some((pad_pos, yaw)) = self.attached {
             // Sitting on the deck: carried along (skids hold it level and against yaw)
@@ -218,7 +219,7 @@ impl World {
         } else {
             let wind = self.wind_mean_w + self.gust_w;
             let extra = Vector3::new(0.0, 0.0, self.quad.thrust_n * ge * noise);
-            self.quad.step_motion(ge, wind, extra, dt);
+            self.quad.step_motion(&attitude, ge, wind, extra, dt);
             self.check_contact(now);
         }
         self.now_s = now;
@@ -240,11 +241,11 @@ impl World {
     }
 
     /// Mean ground-effect ratio over the four rotors, each over the deck or the floor.
-    fn ground_effect(&self) -> f64 {
+    fn ground_effect(&self, attitude: &Matrix3<f64>) -> f64 {
         // From the camera (the body's reference point) down to the skids, up to the rotors.
         let skid_to_rotor = self.params.quad.rotor_height_above_skids_m - self.mission.camera_height_above_skids_m;
         let r = self.params.quad.rotor_radius_m;
-        let rotors = self.quad.rotor_positions_w(skid_to_rotor);
+        let rotors = self.quad.rotor_positions_w(attitude, skid_to_rotor);
         rotors
             .iter()
             .map(|w| {
