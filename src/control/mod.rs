@@ -75,9 +75,9 @@ pub struct ControlConfig {
 impl Default for ControlConfig {
     fn default() -> Self {
         ControlConfig {
-            xy: PidGains { kp: 6.0, ki: 1.0, kd: 3.6, kdd: 0.0, i_limit: 1.5, out_limit: 3.5 },
-            z: PidGains { kp: 1100.0, ki: 0.0, kd: 450.0, kdd: 0.0, i_limit: 0.0, out_limit: 900.0 },
-            yaw: PidGains { kp: 2.5, ki: 0.8, kd: 0.0, kdd: 0.0, i_limit: 1.2, out_limit: 2.5 },
+            xy: PidGains { kp: 6.0, ki: 1.0, kd: 3.6, kdd: 0.0, i_limit: 1.5, out_limit: 3.5, d_filter_s: 0.0 },
+            z: PidGains { kp: 1100.0, ki: 0.0, kd: 450.0, kdd: 0.0, i_limit: 0.0, out_limit: 900.0, d_filter_s: 0.0 },
+            yaw: PidGains { kp: 2.5, ki: 0.8, kd: 0.0, kdd: 0.0, i_limit: 1.2, out_limit: 2.5, d_filter_s: 0.0 },
             hover: HoverThrustConfig::default(),
             feed_forward: true,
             takeoff_boost: 150.0,
@@ -92,7 +92,8 @@ impl ControlConfig {
     pub fn paper() -> Self {
         let d = ControlConfig::default();
         ControlConfig {
-            xy: PidGains { kp: 5.0, ki: 0.6, kd: 3.2, kdd: 0.15, i_limit: 1.5, out_limit: 3.5 },
+            xy: PidGains { kp: 5.0, ki: 0.6, kd: 3.2, kdd: 0.15, i_limit: 1.5, out_limit: 3.5, d_filter_s: 0.06 },
+            z: PidGains { d_filter_s: 0.06, ..d.z },
             feed_forward: false,
             ..d
         }

@@ -16,11 +16,15 @@ pub struct PidGains {
     pub i_limit: f64,
     /// Bound of the output.
     pub out_limit: f64,
+    /// Time constant of the low-pass on a differenced error rate (0: none). A measured
+    /// rate passed to [`Pid::step`] is used as it is.
+    #[serde(default)]
+    pub d_filter_s: f64,
 }
 
 impl PidGains {
     pub fn validate(&self) -> Result<(), String> {
-        let all = [self.kp, self.ki, self.kd, self.kdd, self.i_limit, self.out_limit];
+        let all = [self.kp, self.ki, self.kd, self.kdd, self.i_limit, self.out_limit, self.d_filter_s];
         if all.iter().any(|g| !g.is_finite() || *g < 0.0) {
             return Err("gains and limits must be finite and not negative".into());
         }
@@ -71,7 +75,10 @@ impl Pid {
         let dt = self.prev.map(|(t, _, _)| now_s - t).filter(|dt| *dt > 1e-6 && *dt <= MAX_DT_S);
         let de = match (rate, dt, self.prev) {
             (Some(r), _, _) => r,
-            (None, Some(dt), Some((_, e0, _))) => (error - e0) / dt,
+            (None, Some(dt), Some((_, e0, de0))) => {
+                let raw = (error - e0) / dt;
+                de0 + dt / (dt + g.d_filter_s) * (raw - de0)
+            }
             _ => 0.0,
         };
         if let (Some(dt), Some((_, _, de0))) = (dt, self.prev) {
@@ -102,7 +109,7 @@ mod tests {
     use super::*;
 
     fn gains() -> PidGains {
-        PidGains { kp: 2.0, ki: 1.0, kd: 0.5, kdd: 0.0, i_limit: 1.0, out_limit: 3.0 }
+        PidGains { kp: 2.0, ki: 1.0, kd: 0.5, kdd: 0.0, i_limit: 1.0, out_limit: 3.0, d_filter_s: 0.0 }
     }
 
     #[test]

@@ -72,6 +72,8 @@ pub struct FlightResult {
     pub sim_time_s: f64,
     pub transitions: Vec<(f64, State, State, String)>,
     pub log: Vec<LogRow>,
+    /// The last stick command the autopilot received.
+    pub final_command: Option<irland_hal::asctec::codec::CtrlInput>,
 }
 
 fn phase_index(s: State) -> Option<usize> {
@@ -121,6 +123,7 @@ pub fn run_flight(scenario: &Scenario, stack_cfg: &StackConfig, seed: u64, opts:
         sim_time_s: 0.0,
         transitions: Vec::new(),
         log: Vec::new(),
+        final_command: None,
     };
     let poll_every = (CAMERA_POLL_S / PHYSICS_DT_S).round() as u64;
     let cmd_every = (1.0 / link.command_rate_hz / PHYSICS_DT_S).round() as u64;
@@ -166,8 +169,9 @@ pub fn run_flight(scenario: &Scenario, stack_cfg: &StackConfig, seed: u64, opts:
             let fresh = now - telemetry.imu_t_s <= ATTITUDE_FRESH_S;
             let attitude = telemetry.attitude_rad().filter(|_| fresh);
             let heading = telemetry.heading_rad().filter(|_| fresh);
-            let frame = match camera.read_frame(now) {
-                Ok(f) => FrameInput {
+            let stalled = scenario.faults.camera_stalled(now);
+            let frame = match camera.read_frame(now).ok().filter(|_| !stalled) {
+                Some(f) => FrameInput {
                     t_sample_s: f.t_sample_s,
                     slots: f.slots,
                     repeated: f.repeated,
@@ -176,7 +180,7 @@ pub fn run_flight(scenario: &Scenario, stack_cfg: &StackConfig, seed: u64, opts:
                     attitude_rad: attitude,
                     imu_heading_rad: heading,
                 },
-                Err(_) => FrameInput {
+                None => FrameInput {
                     t_sample_s: now,
                     slots: [None; 4],
                     repeated: false,
@@ -273,6 +277,10 @@ pub fn run_flight(scenario: &Scenario, stack_cfg: &StackConfig, seed: u64, opts:
                 result.success = result.failure.is_none() && result.touchdown.is_some();
                 break;
             }
+            if out.state == State::Manual {
+                fail(&mut result, out.state, "pilot took over (serial switch off)".into());
+                break;
+            }
             if was_airborne && out.state == State::Idle && !motors_on {
                 fail(&mut result, out.state, "mission ended without landing".into());
                 break;
@@ -288,6 +296,15 @@ pub fn run_flight(scenario: &Scenario, stack_cfg: &StackConfig, seed: u64, opts:
     }
     result.sim_time_s = world.now_s;
     result.contacts = world.contacts.clone();
+    // Let the last request reach the autopilot (one command period), then read it back.
+    for _ in 0..cmd_every {
+        world.step(&devices);
+    }
+    let t = world.now_s;
+    let cmd = scheduler.next(request.0, t - request.1, telemetry.ll_status.map(|s| s.flying != 0), &link, t);
+    let mut core = devices.autopilot.lock().unwrap_or_else(|e| e.into_inner());
+    core.receive(&encode_ctrl_input(&cmd), t);
+    result.final_command = core.last_command();
     result
 }
 

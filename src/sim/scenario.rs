@@ -86,12 +86,38 @@ impl Default for WorldScenario {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FaultScenario {
     /// Per camera read.
     pub i2c_error_rate: f64,
     pub serial_byte_error_rate: f64,
+    /// No camera frames reach the flight stack from this time on, for `camera_stall_s`
+    /// (negative: never).
+    pub camera_stall_at_s: f64,
+    pub camera_stall_s: f64,
+    /// The pilot flips the RC's serial switch off at this time (negative: never).
+    pub rc_switch_off_at_s: f64,
+}
+
+impl Default for FaultScenario {
+    fn default() -> Self {
+        FaultScenario {
+            i2c_error_rate: 0.0,
+            serial_byte_error_rate: 0.0,
+            camera_stall_at_s: -1.0,
+            camera_stall_s: 0.0,
+            rc_switch_off_at_s: -1.0,
+        }
+    }
+}
+
+impl FaultScenario {
+    /// Camera frames are withheld at `t_s`.
+    pub fn camera_stalled(&self, t_s: f64) -> bool {
+        self.camera_stall_at_s >= 0.0
+            && (self.camera_stall_at_s..self.camera_stall_at_s + self.camera_stall_s).contains(&t_s)
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -189,6 +215,7 @@ impl Scenario {
             ("world.battery_start", self.world.battery_start, 0.05, 1.0),
             ("faults.i2c_error_rate", self.faults.i2c_error_rate, 0.0, 1.0),
             ("faults.serial_byte_error_rate", self.faults.serial_byte_error_rate, 0.0, 0.1),
+            ("faults.camera_stall_s", self.faults.camera_stall_s, 0.0, 60.0),
         ];
         for (key, v, lo, hi) in checks {
             if !(v.is_finite() && (lo..=hi).contains(&v)) {

@@ -314,6 +314,10 @@ impl World {
     fn update_autopilot(&mut self, devices: &Devices, now: f64) {
         let n = Normal::new(0.0, self.params.imu_noise_deg.to_radians().max(1e-12)).expect("σ > 0");
         let mut core = devices.autopilot.lock().unwrap_or_else(|e| e.into_inner());
+        let switch_off = self.scenario.faults.rc_switch_off_at_s;
+        if switch_off >= 0.0 && now >= switch_off {
+            core.serial_switch_on = false;
+        }
         core.vehicle.roll_rad = self.quad.roll_rad + n.sample(&mut self.rng);
         core.vehicle.pitch_rad = self.quad.pitch_rad + n.sample(&mut self.rng);
         core.vehicle.yaw_rad = self.quad.heading_rad;
