@@ -100,7 +100,7 @@ impl State {
                 // A torn read: the sensor refreshed half-way, so one half of the bytes
                 // is from the old frame. Successive torn reads tear at alternate halves,
                 // as a sensor updating during every read would.
-                let old_half = if self.torn_reads % 2 == 0 { k < 6 } else { k >= 6 };
+                let old_half = if self.torn_reads.is_multiple_of(2) { k < 6 } else { k >= 6 };
                 let src = if torn && old_half { &old } else { &data };
                 src.get(k).copied().unwrap_or(0xFF)
             } else if reg == Register::DATA {
