@@ -1,0 +1,212 @@
+//! The `irland` binary as users run it: the main job, signals, the recorder after
+//! `kill -9`, bad configs, `estimate` and `check-config`, and the systemd unit.
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn irland() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_irland"));
+    c.current_dir(env!("CARGO_MANIFEST_DIR"));
+    c
+}
+
+fn signal(pid: u32, sig: &str) {
+    let ok = Command::new("kill").args([sig, &pid.to_string()]).status().unwrap().success();
+    assert!(ok, "kill {sig} {pid}");
+}
+
+/// Starts the simulated daemon and returns it once the mission reaches `state`.
+fn run_until(state: &str, extra: &[&str]) -> (std::process::Child, Vec<String>) {
+    let mut child = irland()
+        .args(["run", "--config", "config/sim.toml"])
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let deadline = Instant::now() + Duration::from_secs(40);
+    let mut lines = Vec::new();
+    while Instant::now() < deadline {
+        if let Ok(line) = rx.recv_timeout(Duration::from_millis(100)) {
+            let reached = line.contains(&format!("→ {state}"));
+            lines.push(line);
+            if reached {
+                return (child, lines);
+            }
+        }
+    }
+    let _ = child.kill();
+    panic!("never reached {state}: {lines:#?}");
+}
+
+#[test]
+fn the_main_job_flies_a_mission_and_prints_the_touchdown_error() {
+    let out = irland().args(["run", "--config", "config/sim.toml"]).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    for state in ["start", "departure", "tracking", "approach", "landing", "landed"] {
+        assert!(stderr.contains(&format!("→ {state}")), "no transition to {state}:\n{stderr}");
+    }
+    assert!(stdout.contains("landed: touchdown error x"), "{stdout}");
+}
+
+#[test]
+fn sigterm_in_flight_runs_the_safe_sequence_and_exits_zero_within_five_seconds() {
+    let (mut child, _) = run_until("tracking", &[]);
+    let t0 = Instant::now();
+    signal(child.id(), "-TERM");
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(5), "still running 5 s after SIGTERM");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(status.success(), "{status:?}");
+    let mut stdout = String::new();
+    std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut stdout).unwrap();
+    assert!(stdout.contains("stopped in state tracking"), "{stdout}");
+}
+
+#[test]
+fn the_recorder_survives_kill_dash_nine() {
+    let dir = tempfile::tempdir().unwrap();
+    let set = format!("record.dir=\"{}\"", dir.path().display());
+    let (child, _) = run_until("departure", &["--set", &set]);
+    std::thread::sleep(Duration::from_millis(1500));
+    signal(child.id(), "-KILL");
+    std::thread::sleep(Duration::from_millis(100));
+    let run = std::fs::read_dir(dir.path()).unwrap().next().unwrap().unwrap().path();
+    let flight = std::fs::read_to_string(run.join("flight.csv")).unwrap();
+    let rows: Vec<&str> = flight.lines().skip(1).collect();
+    // ≥ 2.5 s of flight at 250 Hz minus at most 100 ms unflushed.
+    assert!(rows.len() > 500, "{} rows", rows.len());
+    let columns = irland::record::FLIGHT_HEADER.split(',').count();
+    let complete = rows.iter().filter(|r| r.split(',').count() == columns).count();
+    assert!(complete + 1 >= rows.len(), "only the last line may be torn");
+    let frames = std::fs::read_to_string(run.join("frames.csv")).unwrap();
+    let lines: Vec<&str> = frames.lines().skip(1).collect();
+    let parsed = lines.iter().filter(|l| irland::record::frames::parse_line(l).is_ok()).count();
+    assert!(parsed + 1 >= lines.len() && parsed > 300, "{parsed} of {} frame rows parse", lines.len());
+    // The frames replay: `irland estimate` reads the recording.
+    let out = irland().args(["estimate", "--input"]).arg(run.join("frames.csv")).output().unwrap();
+    let valid = String::from_utf8_lossy(&out.stdout).lines().filter(|l| l.split(',').nth(1) == Some("1")).count();
+    assert!(valid > 300, "{valid} valid poses from the recording");
+}
+
+fn check_config_fails(toml: &str) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("bad.toml");
+    std::fs::write(&p, toml).unwrap();
+    let out = irland().arg("check-config").arg(&p).output().unwrap();
+    assert!(!out.status.success());
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn bad_configs_name_file_key_and_line() {
+    let e = check_config_fails("[camera]\nbackend = \"sim\"\nrate = 250\n");
+    assert!(e.contains("bad.toml") && e.contains("rate") && e.contains("line 3"), "{e}");
+    let e = check_config_fails("[mission]\nauto_takeoff = 1\n");
+    assert!(e.contains("bad.toml") && e.contains("line 2") && e.contains("auto_takeoff"), "{e}");
+    let e = check_config_fails("[safety]\nmax_tilt_deg = 80.0\n");
+    assert!(e.contains("bad.toml:2") && e.contains("safety.max_tilt_deg"), "{e}");
+    let e = check_config_fails("[control.xy]\nkp = -3.0\nki = 0.1\nkd = 1.0\ni_limit = 1.0\nout_limit = 3.0\n");
+    assert!(e.contains("control.xy"), "{e}");
+}
+
+#[test]
+fn a_missing_device_stops_the_start_before_any_device_opens() {
+    let dir = tempfile::tempdir().unwrap();
+    let chan = dir.path().join("pwmchip0/pwm0");
+    std::fs::create_dir_all(&chan).unwrap();
+    std::fs::create_dir_all(dir.path().join("pwmchip0/pwm1")).unwrap();
+    for f in ["period", "duty_cycle", "enable"] {
+        std::fs::write(chan.join(f), "0").unwrap();
+    }
+    let root = format!("servos.sysfs_root=\"{}\"", dir.path().display());
+    let out = irland()
+        .args(["run", "--config", "config/sim.toml"])
+        .args(["--set", "servos.backend=\"sysfs\"", "--set", &root])
+        .args(["--set", "camera.backend=\"pixart\"", "--set", "camera.i2c_path=\"/dev/i2c-nonexistent\""])
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(e.contains("/dev/i2c-nonexistent does not exist"), "{e}");
+    assert_eq!(std::fs::read_to_string(chan.join("period")).unwrap(), "0", "the servos were not touched");
+}
+
+#[test]
+fn estimate_reports_malformed_lines_and_writes_the_rest() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in.csv");
+    let good = std::fs::read_to_string("tests/data/frames.csv").unwrap();
+    let mut text: Vec<&str> = good.lines().take(6).collect();
+    text.insert(3, "0.5,1,2,3");
+    text.insert(4, "0.6,400,900,3,620,382,3,510,300,3,512,420,2");
+    std::fs::write(&input, text.join("\n")).unwrap();
+    let output = dir.path().join("out.csv");
+    let out = irland().args(["estimate", "--input"]).arg(&input).arg("--output").arg(&output).output().unwrap();
+    assert!(!out.status.success());
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains("in.csv:4: expected 13 or 17 columns"), "{e}");
+    assert!(e.contains("in.csv:5: slot 1"), "{e}");
+    let written = std::fs::read_to_string(&output).unwrap();
+    assert_eq!(written.lines().next(), Some("t_s,valid,x_m,y_m,z_m,yaw_rad,confidence"));
+    assert_eq!(written.lines().count(), 1 + 5, "header plus the five good frames");
+    for method in ["refined", "paper"] {
+        let out =
+            irland().args(["estimate", "--input", "tests/data/frames.csv", "--estimator", method]).output().unwrap();
+        assert!(out.status.success());
+        let valid = String::from_utf8_lossy(&out.stdout).lines().filter(|l| l.split(',').nth(1) == Some("1")).count();
+        assert!(valid > 300, "{method}: {valid} valid");
+    }
+}
+
+#[test]
+fn shipped_configs_are_valid() {
+    for f in ["config/sim.toml", "config/irland.toml"] {
+        let out = irland().args(["check-config", f]).output().unwrap();
+        assert!(out.status.success(), "{f}: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    for s in std::fs::read_dir("config/scenarios").unwrap() {
+        let p = s.unwrap().path();
+        irland::sim::scenario::Scenario::load(p.to_str().unwrap()).unwrap();
+    }
+}
+
+#[test]
+fn the_systemd_unit_verifies_and_is_hardened() {
+    if Command::new("systemd-analyze").arg("--version").output().is_err() {
+        panic!("systemd-analyze is required (Debian package systemd; .ci/run installs it)");
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let unit = std::fs::read_to_string("systemd/irland.service").unwrap();
+    let bin = Path::new(env!("CARGO_BIN_EXE_irland"));
+    let unit = unit.replace("/usr/local/bin/irland", bin.to_str().unwrap());
+    let p = dir.path().join("irland.service");
+    std::fs::write(&p, unit).unwrap();
+    let out = Command::new("systemd-analyze").arg("verify").arg(&p).output().unwrap();
+    let msg = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && msg.trim().is_empty(), "{msg}");
+    let out = Command::new("systemd-analyze").args(["security", "--offline=yes"]).arg(&p).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    let score: f64 = text
+        .lines()
+        .find_map(|l| l.split("exposure level for irland.service:").nth(1))
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no exposure score in {text}"));
+    assert!(score <= 2.0, "exposure {score}");
+}
