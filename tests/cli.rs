@@ -45,6 +45,7 @@ fn run_until(state: &str, extra: &[&str]) -> (std::process::Child, Vec<String>) 
         }
     }
     let _ = child.kill();
+    let _ = child.wait();
     panic!("never reached {state}: {lines:#?}");
 }
 
@@ -82,10 +83,11 @@ fn sigterm_in_flight_runs_the_safe_sequence_and_exits_zero_within_five_seconds()
 fn the_recorder_survives_kill_dash_nine() {
     let dir = tempfile::tempdir().unwrap();
     let set = format!("record.dir=\"{}\"", dir.path().display());
-    let (child, _) = run_until("departure", &["--set", &set]);
+    let (mut child, _) = run_until("departure", &["--set", &set]);
     std::thread::sleep(Duration::from_millis(1500));
     signal(child.id(), "-KILL");
-    std::thread::sleep(Duration::from_millis(100));
+    let status = child.wait().unwrap();
+    assert!(!status.success());
     let run = std::fs::read_dir(dir.path()).unwrap().next().unwrap().unwrap().path();
     let flight = std::fs::read_to_string(run.join("flight.csv")).unwrap();
     let rows: Vec<&str> = flight.lines().skip(1).collect();

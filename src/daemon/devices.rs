@@ -8,8 +8,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use irland_hal::asctec::emulator::EmulatorCore;
-use irland_hal::asctec::link::{self, LinkConfig};
-use irland_hal::asctec::{AutopilotRequest, AutopilotTelemetry};
+use irland_hal::asctec::link::{self, LinkConfig, LinkHandle};
 use irland_hal::camera::mock::NoDelay;
 use irland_hal::camera::pixart::PixArt;
 use irland_hal::camera::thread::{open_linux, CameraEvent, CameraThread};
@@ -17,7 +16,7 @@ use irland_hal::camera::AxisFlips;
 use irland_hal::servo::feedback::{Ads1115Feedback, ModelFeedback, PotCalibration};
 use irland_hal::servo::pwm::{RppalPwm, SysfsPwm};
 use irland_hal::servo::{AngleFeedback, PanTilt, PwmOutput, ServoPanTilt};
-use tokio::sync::{mpsc, watch};
+use tokio::sync::mpsc;
 
 use super::cameras::{ReplayCamera, UdpCamera};
 use super::servo_thread::ServoThread;
@@ -106,43 +105,22 @@ impl SimWorld {
     }
 }
 
-/// The autopilot link task and its channels.
-pub struct AutopilotLink {
-    pub requests: watch::Sender<(AutopilotRequest, f64)>,
-    pub telemetry: watch::Receiver<AutopilotTelemetry>,
-    shutdown: watch::Sender<bool>,
-    task: tokio::task::JoinHandle<()>,
-}
-
-impl AutopilotLink {
-    /// Hands control back to the RC and stops the link.
-    pub async fn stop(self) {
-        let _ = self.shutdown.send(true);
-        let _ = tokio::time::timeout(Duration::from_secs(2), self.task).await;
-    }
-}
-
 pub struct Opened {
     pub camera: CameraThread,
     pub frames: mpsc::Receiver<CameraEvent>,
     pub servos: ServoThread,
-    pub autopilot: AutopilotLink,
+    pub autopilot: LinkHandle,
     pub sim: Option<SimWorld>,
 }
 
-fn spawn_link<S, C, Fut>(connect: C, cfg: &Config, origin: Instant) -> AutopilotLink
+fn spawn_link<S, C, Fut>(connect: C, cfg: &Config, origin: Instant) -> LinkHandle
 where
     S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send + 'static,
     C: FnMut() -> Fut + Send + 'static,
     Fut: std::future::Future<Output = std::io::Result<S>> + Send + 'static,
 {
-    let (req_tx, req_rx) = watch::channel((AutopilotRequest::Release, 0.0));
-    let (tel_tx, tel_rx) = watch::channel(AutopilotTelemetry::default());
-    let (sd_tx, sd_rx) = watch::channel(false);
     let link_cfg = LinkConfig { command_rate_hz: cfg.autopilot.command_rate_hz, ..LinkConfig::default() };
-    let task =
-        tokio::spawn(link::run(connect, link_cfg, req_rx, tel_tx, sd_rx, tokio::time::Instant::from_std(origin)));
-    AutopilotLink { requests: req_tx, telemetry: tel_rx, shutdown: sd_tx, task }
+    link::spawn(connect, link_cfg, tokio::time::Instant::from_std(origin))
 }
 
 fn servo_pair<P: PwmOutput + 'static, F: AngleFeedback + 'static>(

@@ -9,7 +9,7 @@ pub mod status;
 use std::future::Future;
 use std::time::{Duration, Instant};
 
-use irland_hal::asctec::AutopilotRequest;
+use irland_hal::asctec::{Autopilot, AutopilotRequest};
 use irland_hal::camera::thread::CameraEvent;
 
 use crate::config::Config;
@@ -91,7 +91,7 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Res
             }
             None => None,
         };
-        let tel = *dev.autopilot.telemetry.borrow();
+        let tel = dev.autopilot.telemetry();
         let servo = dev.servos.measured();
         let fresh = now - tel.imu_t_s <= ATTITUDE_FRESH_S;
         let input = FrameInput {
@@ -105,7 +105,7 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Res
         };
         let vehicle = VehicleInput { flying: tel.flying(), serial_switch_on: tel.serial_switch_on().unwrap_or(false) };
         let out = stack.step(&input, &vehicle, None, now);
-        let _ = dev.autopilot.requests.send((out.request, now));
+        dev.autopilot.request(out.request, now);
         dev.servos.command(out.pan_tilt_rad);
         if let Some(sim) = &dev.sim {
             sim.set_carrier_fast(out.state == State::Tracking);
@@ -175,7 +175,7 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Res
     if final_state.airborne() {
         tracing::warn!("stopping in flight: serial control released to the RC pilot");
     }
-    let _ = dev.autopilot.requests.send((AutopilotRequest::Release, origin.elapsed().as_secs_f64()));
+    dev.autopilot.request(AutopilotRequest::Release, origin.elapsed().as_secs_f64());
     tokio::time::sleep(Duration::from_millis(60)).await;
     dev.autopilot.stop().await;
     dev.servos.stop();

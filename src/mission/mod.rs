@@ -90,6 +90,9 @@ pub enum LostStrictness {
 pub struct MissionConfig {
     /// Start automatically (simulation and bench) instead of waiting for a command.
     pub auto_takeoff: bool,
+    /// Flipping the RC's serial switch on while idle on the deck starts the take-off (the
+    /// paper's trigger).
+    pub takeoff_on_switch: bool,
     /// Start the approach this long after reaching the tracking position; negative: never.
     pub auto_approach_s: f64,
     /// Landing pad centre, metres from the pattern along x.
@@ -128,6 +131,7 @@ impl Default for MissionConfig {
     fn default() -> Self {
         MissionConfig {
             auto_takeoff: false,
+            takeoff_on_switch: false,
             auto_approach_s: 10.0,
             landing_x_m: 0.60,
             tracking_x_m: 1.20,
@@ -263,6 +267,7 @@ pub struct Mission {
     stopping: bool,
     last_step_s: Option<f64>,
     cut_started_s: Option<f64>,
+    switch_was_on: Option<bool>,
 }
 
 impl Mission {
@@ -284,6 +289,7 @@ impl Mission {
             stopping: false,
             last_step_s: None,
             cut_started_s: None,
+            switch_was_on: None,
         }
     }
 
@@ -406,7 +412,11 @@ impl Mission {
             transition = self.go(State::Idle, now, "serial switch on with motors off");
         }
 
-        let command = inp.command.or_else(|| {
+        let switched_on = self.switch_was_on == Some(false) && inp.serial_switch_on;
+        self.switch_was_on = Some(inp.serial_switch_on);
+        let switch_takeoff =
+            switched_on && self.cfg.takeoff_on_switch && matches!(self.state, State::Idle | State::Landed);
+        let command = inp.command.or(switch_takeoff.then_some(Command::Takeoff)).or_else(|| {
             (self.auto_takeoff_pending && self.state == State::Idle && inp.position_m.is_some() && inp.serial_switch_on)
                 .then(|| {
                     self.auto_takeoff_pending = false;
@@ -735,6 +745,26 @@ mod tests {
         let out = m.step(&i);
         assert_eq!(out.state, State::Manual);
         assert_eq!(out.flight, Flight::Release);
+    }
+
+    #[test]
+    fn the_rc_switch_can_trigger_the_takeoff() {
+        let mut m = Mission::new(MissionConfig { takeoff_on_switch: true, ..MissionConfig::default() });
+        let pad = Some(m.config().landing_position());
+        let mut i = input(0.0, pad, false);
+        i.serial_switch_on = false;
+        assert_eq!(m.step(&i).state, State::Idle);
+        i.now_s = 0.1;
+        i.serial_switch_on = true;
+        let out = m.step(&i);
+        assert_eq!(out.state, State::Start);
+        assert_eq!(out.transition.unwrap().reason, "take-off commanded");
+        // Without the option, flipping the switch does nothing.
+        let mut m = Mission::new(MissionConfig::default());
+        i.serial_switch_on = false;
+        m.step(&i);
+        i.serial_switch_on = true;
+        assert_eq!(m.step(&i).state, State::Idle);
     }
 
     #[test]

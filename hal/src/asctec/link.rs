@@ -14,7 +14,7 @@ use tokio_util::codec::Framed;
 use super::codec::{
     ctrl, poll, CtrlInput, DecodeStats, HostCodec, HostMessage, ImuCalcData, LlStatus, RcData, VehicleMessage,
 };
-use super::{AutopilotRequest, AutopilotTelemetry};
+use super::{Autopilot, AutopilotRequest, AutopilotTelemetry};
 
 /// Yaw commands are clamped to this outside the motor gesture, so that no ordinary
 /// command can look like the start/stop gesture.
@@ -133,6 +133,46 @@ impl CommandScheduler {
         self.gestures_failed += 1;
         tracing::warn!("motor gesture timed out: LL_STATUS.flying did not change");
     }
+}
+
+/// A running link task and its channels.
+pub struct LinkHandle {
+    requests: watch::Sender<(AutopilotRequest, f64)>,
+    telemetry: watch::Receiver<AutopilotTelemetry>,
+    shutdown: watch::Sender<bool>,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl Autopilot for LinkHandle {
+    fn request(&self, request: AutopilotRequest, now_s: f64) {
+        let _ = self.requests.send((request, now_s));
+    }
+
+    fn telemetry(&self) -> AutopilotTelemetry {
+        *self.telemetry.borrow()
+    }
+}
+
+impl LinkHandle {
+    /// Hands control back to the RC and waits (at most 2 s) for the task to end.
+    pub async fn stop(self) {
+        let _ = self.shutdown.send(true);
+        let _ = tokio::time::timeout(Duration::from_secs(2), self.task).await;
+    }
+}
+
+/// Spawns [`run`] on the current tokio runtime.
+pub fn spawn<S, C, Fut>(connect: C, cfg: LinkConfig, origin: Instant) -> LinkHandle
+where
+    S: AsyncRead + AsyncWrite + Unpin + Send + 'static,
+    C: FnMut() -> Fut + Send + 'static,
+    Fut: std::future::Future<Output = std::io::Result<S>> + Send + 'static,
+{
+    let (req_tx, req_rx) = watch::channel((AutopilotRequest::Release, 0.0));
+    let (tel_tx, tel_rx) = watch::channel(AutopilotTelemetry::default());
+    let (sd_tx, sd_rx) = watch::channel(false);
+    let task = tokio::spawn(run(connect, cfg, req_rx, tel_tx, sd_rx, origin));
+    LinkHandle { requests: req_tx, telemetry: tel_rx, shutdown: sd_tx, task }
 }
 
 /// Runs the link until `shutdown` turns true. `connect` opens the transport (a serial

@@ -19,6 +19,15 @@ pub enum AutopilotRequest {
     Release,
 }
 
+/// The autopilot as the flight stack sees it: requests go out at the link's own rate,
+/// telemetry is the latest received.
+pub trait Autopilot {
+    /// Hands over a request made at `now_s` (a request that is not renewed goes stale).
+    fn request(&self, request: AutopilotRequest, now_s: f64);
+    /// The latest telemetry and link statistics.
+    fn telemetry(&self) -> AutopilotTelemetry;
+}
+
 /// The latest telemetry and link statistics.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct AutopilotTelemetry {
