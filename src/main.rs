@@ -18,6 +18,7 @@ fn main() -> std::process::ExitCode {
         Command::CheckConfig(a) => irland::cli::run::check_config(a),
         Command::Sim(a) => irland::cli::sim::run(a),
         Command::Estimate(a) => irland::cli::estimate::run(a),
+        Command::Plot(a) => irland::cli::plot::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -212,3 +212,26 @@ fn the_systemd_unit_verifies_and_is_hardened() {
         .unwrap_or_else(|| panic!("no exposure score in {text}"));
     assert!(score <= 2.0, "exposure {score}");
 }
+
+#[test]
+fn plot_draws_the_figure_from_a_simulated_and_a_recorded_log() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = irland().args(["sim", "--flights", "1", "--log-dir"]).arg(dir.path()).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let log = dir.path().join("flight-0000.csv");
+    for name in ["fig.svg", "fig.png"] {
+        let target = dir.path().join(name);
+        let out = irland().args(["plot", "--log"]).arg(&log).arg("--output").arg(&target).output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let bytes = std::fs::read(&target).unwrap();
+        assert!(bytes.len() > 10_000, "{name}: {} bytes", bytes.len());
+        if name.ends_with("png") {
+            assert_eq!(&bytes[1..4], b"PNG");
+        } else {
+            assert!(String::from_utf8_lossy(&bytes).contains("<svg"));
+        }
+    }
+    let out = irland().args(["plot", "--log"]).arg(&log).args(["--output", "fig.pdf"]).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains(".svg or .png"));
+}

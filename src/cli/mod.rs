@@ -2,6 +2,7 @@
 //! dispatches.
 
 pub mod estimate;
+pub mod plot;
 pub mod run;
 pub mod sim;
 
@@ -28,4 +29,6 @@ pub enum Command {
     Sim(sim::SimArgs),
     /// Run the pose estimator over recorded raw frames.
     Estimate(estimate::EstimateArgs),
+    /// Draw a flight log (the paper's Fig. 10).
+    Plot(plot::PlotArgs),
 }

@@ -7,6 +7,7 @@
 //! Oldest run folders are deleted when the total exceeds the configured cap.
 
 pub mod frames;
+pub mod plot;
 
 use std::fs::{self, File};
 use std::io::{BufWriter, Write};
