@@ -52,6 +52,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let cfg = Config::load(&args.config, &args.overrides)?;
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     let report = rt.block_on(daemon::run(cfg, termination()))?;
+    eprintln!("performance: {}", report.performance);
     match report.exit {
         Exit::Landed => {
             match report.touchdown_m {

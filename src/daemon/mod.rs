@@ -3,6 +3,7 @@
 
 pub mod cameras;
 pub mod devices;
+pub mod metrics;
 pub mod servo_thread;
 pub mod status;
 
@@ -40,6 +41,7 @@ pub struct RunReport {
     /// Simulation: touchdown point relative to the pad (x, y), metres.
     pub touchdown_m: Option<(f64, f64)>,
     pub transitions: Vec<String>,
+    pub performance: metrics::Performance,
 }
 
 fn notify(state: sd_notify::NotifyState) {
@@ -70,6 +72,10 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Res
     let mut landing_started_s = None;
     let stale = Duration::from_millis(cfg.daemon.camera_stale_ms);
     let mut camera_errors = 0u64;
+    let mut latency = metrics::Histogram::default();
+    let mut poll_interval = metrics::Histogram::default();
+    let mut last_poll_s: Option<f64> = None;
+    let cpu_start = metrics::cpu_seconds();
     tokio::pin!(shutdown);
 
     let exit = loop {
@@ -106,6 +112,13 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Res
         let vehicle = VehicleInput { flying: tel.flying(), serial_switch_on: tel.serial_switch_on().unwrap_or(false) };
         let out = stack.step(&input, &vehicle, None, now);
         dev.autopilot.request(out.request, now);
+        if let Some(f) = frame {
+            latency.add(origin.elapsed().as_secs_f64() - f.t_sample_s);
+            if let Some(t) = last_poll_s {
+                poll_interval.add(f.t_sample_s - t);
+            }
+            last_poll_s = Some(f.t_sample_s);
+        }
         dev.servos.command(out.pan_tilt_rad);
         if let Some(sim) = &dev.sim {
             sim.set_carrier_fast(out.state == State::Tracking);
@@ -191,5 +204,15 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Res
     if let Some(s) = dev.sim.take() {
         s.stop();
     }
-    Ok(RunReport { exit, final_state, touchdown_m, transitions })
+    let wall = origin.elapsed().as_secs_f64();
+    let both = |h: &metrics::Histogram| h.quantile_ms(0.5).zip(h.quantile_ms(0.99));
+    let performance = metrics::Performance {
+        latency_ms: both(&latency),
+        poll_interval_ms: both(&poll_interval),
+        resident_mb: metrics::resident_mb(),
+        cpu_percent: metrics::cpu_seconds().zip(cpu_start).map(|(b, a)| 100.0 * (b - a) / wall.max(1e-9)),
+        frames: latency.count(),
+    };
+    tracing::info!("{performance}");
+    Ok(RunReport { exit, final_state, touchdown_m, transitions, performance })
 }
