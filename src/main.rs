@@ -19,6 +19,7 @@ fn main() -> std::process::ExitCode {
         Command::Sim(a) => irland::cli::sim::run(a),
         Command::Estimate(a) => irland::cli::estimate::run(a),
         Command::Plot(a) => irland::cli::plot::run(a),
+        Command::Hil(a) => irland::cli::hil::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -2,6 +2,7 @@
 //! dispatches.
 
 pub mod estimate;
+pub mod hil;
 pub mod plot;
 pub mod run;
 pub mod sim;
@@ -31,4 +32,6 @@ pub enum Command {
     Estimate(estimate::EstimateArgs),
     /// Draw a flight log (the paper's Fig. 10).
     Plot(plot::PlotArgs),
+    /// The bench side of hardware-in-the-loop: the simulated UAV behind a real serial port.
+    Hil(hil::HilArgs),
 }

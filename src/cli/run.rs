@@ -35,7 +35,7 @@ pub fn check_config(args: &CheckConfigArgs) -> anyhow::Result<()> {
 }
 
 /// Resolves when SIGTERM or SIGINT arrives.
-async fn termination() {
+pub async fn termination() {
     use tokio::signal::unix::{signal, SignalKind};
     match (signal(SignalKind::terminate()), signal(SignalKind::interrupt())) {
         (Ok(mut term), Ok(mut int)) => {

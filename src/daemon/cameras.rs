@@ -79,7 +79,7 @@ impl IrCamera for ReplayCamera {
         let idx = self.next.saturating_sub(1);
         let repeated = self.last == Some(idx);
         self.last = Some(idx);
-        Ok(IrFrame { t_sample_s: now_s, slots: self.frames[idx].slots, repeated })
+        Ok(IrFrame { t_sample_s: now_s, slots: self.frames[idx].slots, repeated, mount_rad: None })
     }
 }
 
@@ -129,7 +129,13 @@ impl IrCamera for UdpCamera {
             }
         }
         let repeated = !std::mem::take(&mut self.fresh);
-        Ok(IrFrame { t_sample_s: now_s, slots: self.latest.map(|f| f.slots).unwrap_or([None; 4]), repeated })
+        Ok(IrFrame {
+            t_sample_s: now_s,
+            slots: self.latest.map(|f| f.slots).unwrap_or([None; 4]),
+            repeated,
+            // The bench sends the simulated mount angles with every frame.
+            mount_rad: self.latest.filter(|f| f.attitude_rad.is_some()).map(|f| (f.pan_rad, f.tilt_rad)),
+        })
     }
 }
 

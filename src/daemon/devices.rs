@@ -2,9 +2,7 @@
 //! is opened, so a missing device leaves no device half-initialised.
 
 use std::path::Path;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use irland_hal::asctec::emulator::EmulatorCore;
@@ -21,6 +19,7 @@ use tokio::sync::mpsc;
 use super::cameras::{ReplayCamera, UdpCamera};
 use super::servo_thread::ServoThread;
 use crate::config::{AutopilotBackend, CameraBackend, Config, FeedbackBackend, ServoBackend};
+use crate::sim::realtime::SimWorld;
 use crate::sim::scenario::Scenario;
 use crate::sim::world::{Devices as SimDevices, World, WorldParams};
 
@@ -64,45 +63,6 @@ pub fn preflight(cfg: &Config) -> Result<(), DeviceError> {
         must_exist("serial port", Path::new(&cfg.autopilot.port), " (enable the UART: enable_uart=1)")?;
     }
     Ok(())
-}
-
-/// The simulated world running in real time on its own thread.
-pub struct SimWorld {
-    pub world: Arc<Mutex<World>>,
-    stop: Arc<AtomicBool>,
-    join: Option<JoinHandle<()>>,
-}
-
-impl SimWorld {
-    fn spawn(world: World, devices: SimDevices, origin: Instant) -> std::io::Result<Self> {
-        let world = Arc::new(Mutex::new(world));
-        let stop = Arc::new(AtomicBool::new(false));
-        let (w, s) = (world.clone(), stop.clone());
-        let join = std::thread::Builder::new().name("irland-sim-world".into()).spawn(move || {
-            while !s.load(Ordering::Relaxed) {
-                let target = origin.elapsed().as_secs_f64();
-                {
-                    let mut world = w.lock().unwrap_or_else(|p| p.into_inner());
-                    while world.now_s < target {
-                        world.step(&devices);
-                    }
-                }
-                std::thread::sleep(Duration::from_micros(500));
-            }
-        })?;
-        Ok(SimWorld { world, stop, join: Some(join) })
-    }
-
-    pub fn set_carrier_fast(&self, fast: bool) {
-        self.world.lock().unwrap_or_else(|p| p.into_inner()).carrier_fast = fast;
-    }
-
-    pub fn stop(mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(j) = self.join.take() {
-            let _ = j.join();
-        }
-    }
 }
 
 pub struct Opened {

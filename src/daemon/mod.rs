@@ -104,8 +104,8 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Res
             t_sample_s: frame.map_or(now, |f| f.t_sample_s),
             slots: frame.map_or([None; 4], |f| f.slots),
             repeated: frame.is_some_and(|f| f.repeated),
-            pan_rad: servo.pan_rad,
-            tilt_rad: servo.tilt_rad,
+            pan_rad: frame.and_then(|f| f.mount_rad).map_or(servo.pan_rad, |m| m.0),
+            tilt_rad: frame.and_then(|f| f.mount_rad).map_or(servo.tilt_rad, |m| m.1),
             attitude_rad: tel.attitude_rad().filter(|_| fresh),
             imu_heading_rad: tel.heading_rad().filter(|_| fresh),
         };

@@ -27,6 +27,10 @@ pub struct IrFrame {
     pub slots: [Option<Blob>; 4],
     /// The same bytes as the previous frame: the sensor had not updated yet.
     pub repeated: bool,
+    /// Pan and tilt of the camera mount when the source knows them (a simulated camera
+    /// streamed from the bench); `None` for a real sensor, whose mount angles come from
+    /// the servo feedback.
+    pub mount_rad: Option<(f64, f64)>,
 }
 
 impl IrFrame {

@@ -287,7 +287,7 @@ where
         let repeated = self.last == Some(data);
         self.last = Some(data);
         let slots = decode_extended(&data).map(|s| s.map(|b| self.flips.apply(b)));
-        Ok(IrFrame { t_sample_s: now_s, slots, repeated })
+        Ok(IrFrame { t_sample_s: now_s, slots, repeated, mount_rad: None })
     }
 }
 
