@@ -130,3 +130,46 @@ fn the_per_frame_path_does_not_allocate() {
         assert!(valid > 50, "{method:?}: only {valid} valid frames");
     }
 }
+
+#[test]
+fn the_flight_stack_step_allocates_only_on_state_changes() {
+    use irland::estimate::geometry::{body_from_pattern, camera_from_body};
+    use irland::stack::{FlightStack, FrameInput, StackConfig, VehicleInput};
+    let mut cfg = StackConfig::default();
+    cfg.mission.auto_takeoff = true;
+    let mut stack = FlightStack::new(cfg);
+    let cam = CameraModel::default();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    use rand::RngExt;
+    let mut quiet_steps = 0;
+    for i in 0..3000 {
+        // A UAV holding the tracking position, camera level, facing the pattern.
+        let centre = nalgebra::Vector3::new(1.2 + rng.random_range(-0.002..0.002), 0.0, 0.23);
+        let r = camera_from_body(0.0, 0.19) * body_from_pattern(0.0, 0.0, 0.0);
+        let mut slots = [None; 4];
+        for (k, led) in irland::estimate::geometry::Led::ALL.iter().enumerate() {
+            let p = cam.project(&(r * (led.position_m() - centre))).unwrap();
+            slots[k] = Some(irland_hal::camera::Blob { u_px: p.x.round() as u16, v_px: p.y.round() as u16, size: 3 });
+        }
+        let t = i as f64 * 0.004;
+        let frame = FrameInput {
+            t_sample_s: t,
+            slots,
+            repeated: false,
+            pan_rad: 0.0,
+            tilt_rad: 0.19,
+            attitude_rad: Some((0.0, 0.0)),
+            imu_heading_rad: Some(0.0),
+        };
+        let vehicle = VehicleInput { flying: i > 10, serial_switch_on: true };
+        ALLOCATIONS.store(0, Ordering::Relaxed);
+        COUNTING.with(|c| c.set(true));
+        let out = stack.step(&frame, &vehicle, None, t);
+        COUNTING.with(|c| c.set(false));
+        if out.transition.is_none() {
+            assert_eq!(ALLOCATIONS.load(Ordering::Relaxed), 0, "step {i} in {} allocated", out.state);
+            quiet_steps += 1;
+        }
+    }
+    assert!(quiet_steps > 2900);
+}
