@@ -60,7 +60,7 @@ async fn a_full_mission_flies_under_paused_time() {
         tick += 1;
         let now = origin.elapsed().as_secs_f64();
         assert!((world.now_s - now).abs() < 1e-6, "one clock for world and tasks");
-        if tick % 4 != 0 {
+        if !tick.is_multiple_of(4) {
             continue;
         }
         let tel = autopilot.telemetry();

@@ -31,7 +31,7 @@ impl ServoThread {
             if let Err(err) = servos.safe_pose(now()) {
                 tracing::error!(error = %err, "servos: cannot reach the safe pose");
             }
-            let mut deadline = Instant::now();
+            let mut pacer = irland_hal::time::Pacer::new(period);
             while !s.load(Ordering::Relaxed) {
                 let (pan, tilt) = *c.lock().unwrap_or_else(|p| p.into_inner());
                 let t = now();
@@ -44,13 +44,7 @@ impl ServoThread {
                         }
                     }
                 }
-                deadline += period;
-                let n = Instant::now();
-                if deadline > n {
-                    std::thread::sleep(deadline - n);
-                } else {
-                    deadline = n;
-                }
+                pacer.wait();
             }
             if let Err(err) = servos.safe_pose(now()) {
                 tracing::error!(error = %err, "servos: cannot reach the safe pose on shutdown");

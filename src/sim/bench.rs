@@ -63,8 +63,7 @@ fn stream_frames(
         );
         let mut pan_tilt = PanTiltController::new(cfg);
         let cam_model = StackConfig::default().estimator.camera;
-        let period = Duration::from_millis(4);
-        let mut deadline = Instant::now();
+        let mut pacer = irland_hal::time::Pacer::new(Duration::from_millis(4));
         while !stop.load(Ordering::Relaxed) {
             let now = origin.elapsed().as_secs_f64();
             let measured = servos.measured(now).unwrap_or_default();
@@ -92,13 +91,7 @@ fn stream_frames(
                 let cmd = pan_tilt.step(offset, (measured.pan_rad, measured.tilt_rad), now);
                 let _ = servos.command(cmd.0, cmd.1, now);
             }
-            deadline += period;
-            let n = Instant::now();
-            if deadline > n {
-                std::thread::sleep(deadline - n);
-            } else {
-                deadline = n;
-            }
+            pacer.wait();
         }
     })
 }

@@ -52,7 +52,7 @@ impl CameraThread {
         let (stop_t, stats_t) = (stop.clone(), stats.clone());
         let period = Duration::from_secs_f64(1.0 / rate_hz);
         let join = std::thread::Builder::new().name("irland-camera".into()).spawn(move || {
-            let mut deadline = Instant::now();
+            let mut pacer = crate::time::Pacer::new(period);
             while !stop_t.load(Ordering::Relaxed) {
                 let before = Instant::now();
                 let result = camera.read_frame(before.duration_since(origin).as_secs_f64());
@@ -76,14 +76,7 @@ impl CameraThread {
                     }
                     Err(mpsc::error::TrySendError::Closed(_)) => break,
                 }
-                deadline += period;
-                let now = Instant::now();
-                if deadline > now {
-                    std::thread::sleep(deadline - now);
-                } else if now - deadline > period {
-                    // Overran by more than a period: re-anchor instead of bursting.
-                    deadline = now;
-                }
+                pacer.wait();
             }
         })?;
         Ok(CameraThread { stop, stats, join: Some(join) })
