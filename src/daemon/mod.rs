@@ -142,7 +142,7 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Res
             let rec = FlightRecord {
                 t_s: now,
                 state: out.state.name(),
-                frame_line: if frame.is_some_and(|f| !f.repeated) { raw.to_line() } else { String::new() },
+                frame: frame.is_some_and(|f| !f.repeated).then_some(raw),
                 frame_t_s: input.t_sample_s,
                 spots: input.slots.iter().flatten().count(),
                 estimate: out.estimate.as_ref().ok().map(|e| (e.position_m, e.yaw_rad, e.confidence)),

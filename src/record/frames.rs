@@ -30,19 +30,24 @@ impl RawFrame {
     }
 
     pub fn to_line(&self) -> String {
-        let mut s = format!("{:.4}", self.t_s);
+        self.to_string()
+    }
+}
+
+/// The CSV line, written without intermediate allocations.
+impl std::fmt::Display for RawFrame {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:.4}", self.t_s)?;
         for slot in &self.slots {
             match slot {
-                Some(b) => s += &format!(",{},{},{}", b.u_px, b.v_px, b.size),
-                None => s += ",1023,1023,15",
+                Some(b) => write!(f, ",{},{},{}", b.u_px, b.v_px, b.size)?,
+                None => f.write_str(",1023,1023,15")?,
             }
         }
-        let (roll, pitch) =
-            self.attitude_rad.map_or((String::new(), String::new()), |(r, p)| (format!("{r:.5}"), format!("{p:.5}")));
-        if self.attitude_rad.is_some() {
-            s += &format!(",{:.5},{:.5},{roll},{pitch}", self.pan_rad, self.tilt_rad);
+        if let Some((roll, pitch)) = self.attitude_rad {
+            write!(f, ",{:.5},{:.5},{roll:.5},{pitch:.5}", self.pan_rad, self.tilt_rad)?;
         }
-        s
+        Ok(())
     }
 }
 

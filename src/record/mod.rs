@@ -22,7 +22,8 @@ set_x_m,set_y_m,set_z_m,cmd_pitch,cmd_roll,cmd_yaw,cmd_thrust,cmd_ctrl,pan_rad,t
 pub struct FlightRecord {
     pub t_s: f64,
     pub state: &'static str,
-    pub frame_line: String,
+    /// The new camera frame of this step (repeats are not written to `frames.csv`).
+    pub frame: Option<frames::RawFrame>,
     pub frame_t_s: f64,
     pub spots: usize,
     pub estimate: Option<(nalgebra::Vector3<f64>, f64, f64)>,
@@ -35,45 +36,76 @@ pub struct FlightRecord {
     pub event: String,
 }
 
-fn opt(v: Option<f64>, digits: usize) -> String {
-    v.map(|x| format!("{x:.digits$}")).unwrap_or_default()
+/// An optional number with fixed decimals; empty when absent.
+struct Opt(Option<f64>, usize);
+
+impl std::fmt::Display for Opt {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.0 {
+            Some(v) => write!(f, "{v:.*}", self.1),
+            None => Ok(()),
+        }
+    }
 }
 
-impl FlightRecord {
-    pub fn csv(&self) -> String {
+/// An optional integer; empty when absent.
+struct OptInt(Option<i16>);
+
+impl std::fmt::Display for OptInt {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.0 {
+            Some(v) => write!(f, "{v}"),
+            None => Ok(()),
+        }
+    }
+}
+
+/// The `flight.csv` row, written without intermediate allocations (the recorder runs on
+/// the control path).
+impl std::fmt::Display for FlightRecord {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let (valid, x, y, z, yaw, conf) = match self.estimate {
             Some((p, yaw, c)) => ("1", Some(p.x), Some(p.y), Some(p.z), Some(yaw), Some(c)),
             None => ("0", None, None, None, None, None),
         };
         let c = self.command;
-        format!(
-            "{:.4},{},{:.4},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.4},{:.4},{},{},{},{},{}",
+        let sp = self.setpoint;
+        write!(
+            f,
+            "{:.4},{},{:.4},{},{},{},{},{},{},{},{},{},{},",
             self.t_s,
             self.state,
             self.frame_t_s,
             self.spots,
             valid,
-            opt(x, 4),
-            opt(y, 4),
-            opt(z, 4),
-            opt(yaw, 4),
-            opt(conf, 1),
-            opt(self.setpoint.map(|s| s.x), 4),
-            opt(self.setpoint.map(|s| s.y), 4),
-            opt(self.setpoint.map(|s| s.z), 4),
-            c.map(|c| c.pitch.to_string()).unwrap_or_default(),
-            c.map(|c| c.roll.to_string()).unwrap_or_default(),
-            c.map(|c| c.yaw.to_string()).unwrap_or_default(),
-            c.map(|c| c.thrust.to_string()).unwrap_or_default(),
-            c.map(|c| c.ctrl.to_string()).unwrap_or_default(),
+            Opt(x, 4),
+            Opt(y, 4),
+            Opt(z, 4),
+            Opt(yaw, 4),
+            Opt(conf, 1),
+            Opt(sp.map(|s| s.x), 4),
+            Opt(sp.map(|s| s.y), 4),
+            Opt(sp.map(|s| s.z), 4),
+        )?;
+        write!(
+            f,
+            "{},{},{},{},{},{:.4},{:.4},{},{},{},{},",
+            OptInt(c.map(|c| c.pitch)),
+            OptInt(c.map(|c| c.roll)),
+            OptInt(c.map(|c| c.yaw)),
+            OptInt(c.map(|c| c.thrust)),
+            OptInt(c.map(|c| c.ctrl)),
             self.pan_tilt_rad.0,
             self.pan_tilt_rad.1,
-            opt(self.attitude_rad.map(|a| a.0), 4),
-            opt(self.attitude_rad.map(|a| a.1), 4),
-            opt(self.battery_v, 2),
+            Opt(self.attitude_rad.map(|a| a.0), 4),
+            Opt(self.attitude_rad.map(|a| a.1), 4),
+            Opt(self.battery_v, 2),
             self.flying as u8,
-            self.event.replace(',', ";"),
-        )
+        )?;
+        for ch in self.event.chars() {
+            std::fmt::Write::write_char(f, if ch == ',' { ';' } else { ch })?;
+        }
+        Ok(())
     }
 }
 
@@ -109,10 +141,10 @@ impl Recorder {
     }
 
     pub fn append(&mut self, r: &FlightRecord) -> std::io::Result<()> {
-        if !r.frame_line.is_empty() {
-            writeln!(self.frames, "{}", r.frame_line)?;
+        if let Some(frame) = &r.frame {
+            writeln!(self.frames, "{frame}")?;
         }
-        writeln!(self.flight, "{}", r.csv())
+        writeln!(self.flight, "{r}")
     }
 
     pub fn flush(&mut self) -> std::io::Result<()> {
@@ -174,7 +206,7 @@ mod tests {
         let rec = FlightRecord {
             t_s: 1.0,
             state: "tracking",
-            frame_line: "1.0000,1,2,3,4,5,6,7,8,9,1023,1023,15".into(),
+            frame: Some(frames::parse_line("1.0000,1,2,3,4,5,6,7,8,9,1023,1023,15").unwrap()),
             frame_t_s: 0.99,
             spots: 3,
             estimate: Some((nalgebra::Vector3::new(1.2, 0.0, 0.2), 0.01, 90.0)),
