@@ -1,31 +1,42 @@
+//! One simulated flight with its transitions, deck contacts and a trace every 0.2 s:
+//! `cargo run --release --example one_flight -- rotate-cw 7` (scenario, seed).
+
 use irland::sim::flight::{run_flight, FlightOptions};
 use irland::sim::scenario::Scenario;
 use irland::stack::StackConfig;
 
-fn main() {
-    let name = std::env::args().nth(1).unwrap_or("circle-cw".into());
-    let seed: u64 = std::env::args().nth(2).map(|s| s.parse().unwrap()).unwrap_or(1);
-    let s = Scenario::load(&name).unwrap();
-    let t = std::time::Instant::now();
-    let r = run_flight(&s, &StackConfig::default(), seed, FlightOptions { record: true, ..Default::default() });
-    println!(
-        "wall {:?} sim {:.1}s success {} failure {:?} touchdown {:?}",
-        t.elapsed(),
-        r.sim_time_s,
-        r.success,
-        r.failure,
-        r.touchdown
-    );
+fn main() -> anyhow::Result<()> {
+    let mut args = std::env::args().skip(1);
+    let scenario = Scenario::load(&args.next().unwrap_or_else(|| "circle-cw".into()))?;
+    let seed: u64 = args.next().map(|s| s.parse()).transpose()?.unwrap_or(1);
+    let r = run_flight(&scenario, &StackConfig::default(), seed, FlightOptions { record: true, ..Default::default() });
+    println!("success {} failure {:?}, {:.1} s simulated", r.success, r.failure, r.sim_time_s);
+    for (t, from, to, why) in &r.transitions {
+        println!("{t:7.3} s  {from} → {to}: {why}");
+    }
     for c in &r.contacts {
-        println!("contact {c:?}");
+        println!(
+            "contact {:.3} s: deck {} offset ({:+.1}, {:+.1}) cm, {:.2} m/s down",
+            c.t_s,
+            c.on_deck,
+            c.offset_m.x * 100.0,
+            c.offset_m.y * 100.0,
+            c.vertical_speed_mps
+        );
     }
-    for tr in &r.transitions {
-        println!("{:7.3} {} -> {}: {}", tr.0, tr.1, tr.2, tr.3);
+    for row in r.log.iter().step_by(50) {
+        println!(
+            "{:6.2} {:10} true ({:+.3}, {:+.3}, {:+.3})  set ({:+.3}, {:+.3}, {:+.3})  thrust {}",
+            row.t_s,
+            row.state,
+            row.true_x_m,
+            row.true_y_m,
+            row.true_z_m,
+            row.set_x_m,
+            row.set_y_m,
+            row.set_z_m,
+            row.thrust
+        );
     }
-    for (i, row) in r.log.iter().enumerate() {
-        if row.state == "tracking" && i % 25 == 0 {
-            println!("{:6.2} {:10} true ({:+.3},{:+.3},{:+.3}) yaw {:+.2} est ({:+.3},{:+.3},{:+.3}) set ({:+.3},{:+.3},{:+.3}) thr {} pan {:+.2} tilt {:+.2}",
-                row.t_s, row.state, row.true_x_m, row.true_y_m, row.true_z_m, row.true_yaw_rad, row.est_x_m, row.est_y_m, row.est_z_m, row.set_x_m, row.set_y_m, row.set_z_m, row.thrust, row.pan_rad, row.tilt_rad);
-        }
-    }
+    Ok(())
 }
