@@ -84,6 +84,9 @@ pub enum FeedbackBackend {
     Sim,
 }
 
+/// One servo's calibration as the config file writes it: the HAL's
+/// [`irland_hal::servo::ServoCalibration`] plus the potentiometer, kept here so that the
+/// HAL stays free of serde and config concerns.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ServoCalibrationConfig {
@@ -252,7 +255,9 @@ impl Default for DaemonConfig {
     }
 }
 
-/// The whole configuration file.
+/// The whole configuration file. The flight stack's sections are listed one by one
+/// rather than flattened from [`StackConfig`], because serde's `flatten` cannot be
+/// combined with `deny_unknown_fields`; [`Config::stack`] assembles them.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
