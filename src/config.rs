@@ -335,9 +335,13 @@ impl Config {
             for arg in overrides {
                 let err = |message: String| ConfigError::Override { arg: arg.clone(), message };
                 let (key, value) = arg.split_once('=').ok_or_else(|| err("expected KEY=VALUE".into()))?;
-                let parsed: toml::Table = toml::from_str(&format!("v = {value}"))
-                    .map_err(|_| err(format!("{value:?} is not a TOML value (strings need quotes)")))?;
-                set_dotted(&mut table, key.trim(), parsed["v"].clone()).map_err(err)?;
+                // A value written as in TOML; a bare word the shell left unquoted
+                // (`--set camera.backend=udp`) is taken as a string.
+                let parsed = toml::from_str::<toml::Table>(&format!("v = {value}"))
+                    .ok()
+                    .and_then(|mut t| t.remove("v"))
+                    .unwrap_or_else(|| toml::Value::String(value.to_string()));
+                set_dotted(&mut table, key.trim(), parsed).map_err(err)?;
             }
             cfg = Config::deserialize(toml::Value::Table(table))
                 .map_err(|e| ConfigError::Override { arg: overrides.join(" "), message: e.to_string() })?;
@@ -495,7 +499,9 @@ mod tests {
         assert!(!c.mission.auto_takeoff);
         assert_eq!(c.camera.backend, CameraBackend::Replay);
         let e = Config::parse("", "x.toml", &["mission.auto_takeoff=maybe".into()]).unwrap_err().to_string();
-        assert!(e.contains("--set mission.auto_takeoff=maybe"), "{e}");
+        assert!(e.contains("--set mission.auto_takeoff=maybe") && e.contains("boolean"), "{e}");
+        let c = Config::parse("", "x.toml", &["camera.backend=udp".into()]).unwrap();
+        assert_eq!(c.camera.backend, CameraBackend::Udp, "an unquoted word is a string");
         let e = Config::parse("", "x.toml", &["camera.nope=1".into()]).unwrap_err().to_string();
         assert!(e.contains("nope"), "{e}");
     }
