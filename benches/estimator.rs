@@ -15,10 +15,7 @@ fn frames() -> Vec<Observation> {
     while out.len() < 1000 {
         if let Some(c) = draw(&cam, OPERATING_HALF_ANGLE_DEG, &mut rng) {
             let slots = c.frame(0.5, &mut rng);
-            out.push(Observation {
-                spots: slots.map(|s| s.map(|b| Spot { u_px: b.u_px as f64, v_px: b.v_px as f64 })),
-                ..Observation::default()
-            });
+            out.push(Observation { spots: slots.map(|s| s.map(Spot::from)), ..Observation::default() });
         }
     }
     out

@@ -157,7 +157,7 @@ impl FlightStack {
         now_s: f64,
     ) -> StackOutput {
         let obs = Observation {
-            spots: frame.slots.map(|s| s.map(|b| Spot { u_px: b.u_px as f64, v_px: b.v_px as f64 })),
+            spots: frame.slots.map(|s| s.map(Spot::from)),
             pan_rad: frame.pan_rad,
             tilt_rad: frame.tilt_rad,
             attitude_rad: frame.attitude_rad,

@@ -26,10 +26,7 @@ fn cases(seed: u64) -> Vec<Case> {
 }
 
 fn observation(slots: [Option<irland_hal::camera::Blob>; 4]) -> Observation {
-    Observation {
-        spots: slots.map(|s| s.map(|b| Spot { u_px: b.u_px as f64, v_px: b.v_px as f64 })),
-        ..Observation::default()
-    }
+    Observation { spots: slots.map(|s| s.map(Spot::from)), ..Observation::default() }
 }
 
 fn percentile(v: &mut [f64], p: f64) -> f64 {

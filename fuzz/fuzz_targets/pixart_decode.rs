@@ -15,7 +15,7 @@ fuzz_target!(|data: [u8; 13]| {
     }
     let method = if data[12] & 1 == 0 { Method::Refined } else { Method::Paper };
     let obs = Observation {
-        spots: slots.map(|s| s.map(|b| Spot { u_px: b.u_px as f64, v_px: b.v_px as f64 })),
+        spots: slots.map(|s| s.map(Spot::from)),
         attitude_rad: (data[12] & 2 != 0).then_some((0.05, -0.1)),
         ..Observation::default()
     };

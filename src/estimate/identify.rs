@@ -14,6 +14,12 @@ pub struct Spot {
     pub v_px: f64,
 }
 
+impl From<irland_hal::camera::Blob> for Spot {
+    fn from(b: irland_hal::camera::Blob) -> Self {
+        Spot { u_px: b.u_px as f64, v_px: b.v_px as f64 }
+    }
+}
+
 /// Spots assigned to LEDs, in pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Identified {

@@ -22,7 +22,7 @@ pub struct RawFrame {
 impl RawFrame {
     pub fn observation(&self) -> Observation {
         Observation {
-            spots: self.slots.map(|s| s.map(|b| Spot { u_px: b.u_px as f64, v_px: b.v_px as f64 })),
+            spots: self.slots.map(|s| s.map(Spot::from)),
             pan_rad: self.pan_rad,
             tilt_rad: self.tilt_rad,
             attitude_rad: self.attitude_rad,

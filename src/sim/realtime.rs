@@ -12,6 +12,8 @@ use super::world::{Devices, World};
 pub struct SimWorld {
     pub world: Arc<Mutex<World>>,
     stop: Arc<AtomicBool>,
+    /// Set by the control loop without waiting for the world's lock.
+    fast: Arc<AtomicBool>,
     join: Option<JoinHandle<()>>,
 }
 
@@ -19,12 +21,14 @@ impl SimWorld {
     pub fn spawn(world: World, devices: Devices, origin: Instant) -> std::io::Result<Self> {
         let world = Arc::new(Mutex::new(world));
         let stop = Arc::new(AtomicBool::new(false));
-        let (w, s) = (world.clone(), stop.clone());
+        let fast = Arc::new(AtomicBool::new(false));
+        let (w, s, f) = (world.clone(), stop.clone(), fast.clone());
         let join = std::thread::Builder::new().name("irland-sim-world".into()).spawn(move || {
             while !s.load(Ordering::Relaxed) {
                 let target = origin.elapsed().as_secs_f64();
                 {
                     let mut world = w.lock().unwrap_or_else(|p| p.into_inner());
+                    world.carrier_fast = f.load(Ordering::Relaxed);
                     while world.now_s < target {
                         world.step(&devices);
                     }
@@ -32,11 +36,11 @@ impl SimWorld {
                 std::thread::sleep(Duration::from_micros(500));
             }
         })?;
-        Ok(SimWorld { world, stop, join: Some(join) })
+        Ok(SimWorld { world, stop, fast, join: Some(join) })
     }
 
     pub fn set_carrier_fast(&self, fast: bool) {
-        self.world.lock().unwrap_or_else(|p| p.into_inner()).carrier_fast = fast;
+        self.fast.store(fast, Ordering::Relaxed);
     }
 
     pub fn stop(mut self) {

@@ -28,7 +28,7 @@ pub fn frames(n: usize) -> Vec<Frame> {
         let Some(c) = draw(&cam, OPERATING_HALF_ANGLE_DEG, &mut rng) else { continue };
         let slots = c.frame(0.5, &mut rng);
         let observation = Observation {
-            spots: slots.map(|s| s.map(|b| Spot { u_px: b.u_px as f64, v_px: b.v_px as f64 })),
+            spots: slots.map(|s| s.map(Spot::from)),
             ..Observation::default()
         };
         let Ok(id) = identify(&collect(&observation.spots).0) else { continue };
