@@ -6,6 +6,14 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+/// Real-time missions take one guard each: several simulated worlds flying at once on a
+/// small machine starve each other's 1 kHz physics and 250 Hz control threads.
+static REAL_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn real_time() -> std::sync::MutexGuard<'static, ()> {
+    REAL_TIME.lock().unwrap_or_else(|p| p.into_inner())
+}
+
 fn irland() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_irland"));
     c.current_dir(env!("CARGO_MANIFEST_DIR"));
@@ -51,6 +59,7 @@ fn run_until(state: &str, extra: &[&str]) -> (std::process::Child, Vec<String>) 
 
 #[test]
 fn the_main_job_flies_a_mission_and_prints_the_touchdown_error() {
+    let _guard = real_time();
     let out = irland().args(["run", "--config", "config/sim.toml"]).output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -63,6 +72,7 @@ fn the_main_job_flies_a_mission_and_prints_the_touchdown_error() {
 
 #[test]
 fn sigterm_in_flight_runs_the_safe_sequence_and_exits_zero_within_five_seconds() {
+    let _guard = real_time();
     let (mut child, _) = run_until("tracking", &[]);
     let t0 = Instant::now();
     signal(child.id(), "-TERM");
@@ -81,6 +91,7 @@ fn sigterm_in_flight_runs_the_safe_sequence_and_exits_zero_within_five_seconds()
 
 #[test]
 fn the_recorder_survives_kill_dash_nine() {
+    let _guard = real_time();
     let dir = tempfile::tempdir().unwrap();
     let set = format!("record.dir=\"{}\"", dir.path().display());
     let (mut child, _) = run_until("departure", &["--set", &set]);
