@@ -11,6 +11,8 @@ use crate::control::safety::SafetyConfig;
 use crate::control::ControlConfig;
 use crate::estimate::motion::MotionFilterConfig;
 use crate::estimate::EstimatorConfig;
+use crate::groundstation::params::Tunables;
+use crate::groundstation::GroundstationConfig;
 use crate::mission::MissionConfig;
 use crate::stack::StackConfig;
 
@@ -195,21 +197,6 @@ impl Default for AutopilotConfig {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct GroundstationConfig {
-    /// The `mavlink` crate's address syntax (`udpout:127.0.0.1:14550`); empty: no link.
-    pub connect: String,
-    pub system_id: u8,
-    pub component_id: u8,
-}
-
-impl Default for GroundstationConfig {
-    fn default() -> Self {
-        GroundstationConfig { connect: String::new(), system_id: 1, component_id: 191 }
-    }
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
 pub struct RecordConfig {
     /// Folder for flight logs; empty: no recording.
     pub dir: Option<PathBuf>,
@@ -366,6 +353,20 @@ impl Config {
         }
     }
 
+    /// The tunables the ground-station link serves: the stack's sections and the GCS-loss
+    /// settings, with the persisted parameter file (if any) applied on top.
+    pub fn tunables(&self) -> Result<Tunables, String> {
+        let mut t = Tunables {
+            stack: self.stack(),
+            gcs_loss_timeout_s: self.groundstation.loss_timeout_s,
+            gcs_loss_action: self.groundstation.loss_action,
+        };
+        if let Some(p) = &self.groundstation.param_file {
+            t.load(p).map_err(|e| format!("groundstation.param_file: {e}"))?;
+        }
+        Ok(t)
+    }
+
     /// Semantic checks; the error names the key.
     pub fn validate(&self) -> Result<(), (String, String)> {
         let bad = |k: &str, m: String| Err((k.to_string(), m));
@@ -420,6 +421,9 @@ impl Config {
         }
         if self.daemon.camera_stale_ms == 0 {
             return bad("daemon.camera_stale_ms", "must be positive".into());
+        }
+        if let Err((key, m)) = self.groundstation.validate() {
+            return bad(&format!("groundstation.{key}"), m);
         }
         if self.uses_sim() {
             if let Err(e) = crate::sim::scenario::Scenario::load(&self.sim.scenario) {

@@ -11,6 +11,7 @@ pub mod config;
 pub mod control;
 pub mod daemon;
 pub mod estimate;
+pub mod groundstation;
 pub mod mission;
 pub mod record;
 pub mod sim;

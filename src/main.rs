@@ -20,6 +20,7 @@ fn main() -> std::process::ExitCode {
         Command::Estimate(a) => irland::cli::estimate::run(a),
         Command::Plot(a) => irland::cli::plot::run(a),
         Command::Hil(a) => irland::cli::hil::run(a),
+        Command::Gcs(a) => irland::cli::gcs::gcs(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -14,7 +14,7 @@ use crate::control::{ControlConfig, ControlInput, FlightController};
 use crate::estimate::identify::Spot;
 use crate::estimate::motion::{frame_acceleration, MotionFilter, MotionFilterConfig, MotionState, TurnRateFilter};
 use crate::estimate::{Estimate, EstimateError, Estimator, EstimatorConfig, Observation};
-use crate::mission::{Command, Flight, Mission, MissionConfig, MissionInput, State, Transition};
+use crate::mission::{Command, Flight, Mission, MissionConfig, MissionInput, Refusal, State, Transition};
 
 /// Everything the stack is tuned by.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -75,7 +75,7 @@ pub struct StackOutput {
     pub pan_tilt_rad: (f64, f64),
     pub state: State,
     pub transition: Option<Transition>,
-    pub refused: Option<(Command, &'static str)>,
+    pub refused: Option<Refusal>,
     pub estimate: Result<Estimate, EstimateError>,
     pub motion: Option<MotionState>,
     pub setpoint: Option<Vector3<f64>>,

@@ -2,6 +2,7 @@
 //! dispatches.
 
 pub mod estimate;
+pub mod gcs;
 pub mod hil;
 pub mod plot;
 pub mod run;
@@ -32,6 +33,8 @@ pub enum Command {
     Estimate(estimate::EstimateArgs),
     /// Draw a flight log (the paper's Fig. 10).
     Plot(plot::PlotArgs),
+    /// A small ground station: status, commands and parameters over MAVLink.
+    Gcs(gcs::GcsArgs),
     /// The bench side of hardware-in-the-loop: the simulated UAV behind a real serial port.
     Hil(hil::HilArgs),
 }

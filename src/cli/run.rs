@@ -24,6 +24,7 @@ pub struct CheckConfigArgs {
 
 pub fn check_config(args: &CheckConfigArgs) -> anyhow::Result<()> {
     let cfg = Config::load(&args.file, &args.overrides)?;
+    cfg.tunables().map_err(anyhow::Error::msg)?;
     println!(
         "{}: ok (camera {:?}, servos {:?}, autopilot {:?})",
         args.file.display(),

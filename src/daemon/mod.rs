@@ -14,7 +14,8 @@ use irland_hal::asctec::{Autopilot, AutopilotRequest};
 use irland_hal::camera::thread::CameraEvent;
 
 use crate::config::Config;
-use crate::mission::State;
+use crate::groundstation::{self, FromControl, Snapshot, ToControl};
+use crate::mission::{Command, State};
 use crate::record::frames::RawFrame;
 use crate::record::{FlightRecord, Recorder};
 use crate::stack::{FlightStack, FrameInput, VehicleInput};
@@ -44,6 +45,43 @@ pub struct RunReport {
     pub performance: metrics::Performance,
 }
 
+/// `STATUSTEXT` severity of entering a state.
+fn severity_of(state: State) -> mavlink::dialects::common::MavSeverity {
+    use mavlink::dialects::common::MavSeverity;
+    match state {
+        State::Lost | State::Manual => MavSeverity::MAV_SEVERITY_WARNING,
+        _ => MavSeverity::MAV_SEVERITY_INFO,
+    }
+}
+
+/// A servo error keeps the servos reported unhealthy this long.
+const SERVO_ERROR_MEMORY_S: f64 = 1.0;
+
+/// Device health for the ground station: camera frames arriving, servo writes and reads
+/// succeeding within the stale window.
+#[derive(Debug, Default)]
+struct Health {
+    camera_ok: bool,
+    servos_ok: bool,
+    last_frame_s: Option<f64>,
+    servo_errors: u64,
+    last_servo_error_s: Option<f64>,
+}
+
+impl Health {
+    fn update(&mut self, now_s: f64, frame: bool, servo_errors: u64, stale: Duration) {
+        if frame {
+            self.last_frame_s = Some(now_s);
+        }
+        if servo_errors != self.servo_errors {
+            self.servo_errors = servo_errors;
+            self.last_servo_error_s = Some(now_s);
+        }
+        self.camera_ok = self.last_frame_s.is_some_and(|t| now_s - t <= stale.as_secs_f64());
+        self.servos_ok = !self.last_servo_error_s.is_some_and(|t| now_s - t <= SERVO_ERROR_MEMORY_S);
+    }
+}
+
 fn notify(state: sd_notify::NotifyState) {
     // Outside systemd there is no socket; that is fine.
     let _ = sd_notify::notify(&[state]);
@@ -53,6 +91,12 @@ fn notify(state: sd_notify::NotifyState) {
 /// run times out.
 pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Result<RunReport> {
     let origin = Instant::now();
+    let tunables = cfg.tunables().map_err(anyhow::Error::msg)?;
+    // The link opens before the devices: a bad address or key leaves them untouched.
+    let mut gcs = match cfg.groundstation.enabled() {
+        true => Some(groundstation::start(&cfg.groundstation, tunables, origin).await?),
+        false => None,
+    };
     let mut dev = devices::open(&cfg, origin)?;
     notify(sd_notify::NotifyState::Ready);
     let watchdog = sd_notify::watchdog_enabled();
@@ -66,7 +110,9 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Res
         tracing::info!(dir = %r.dir().display(), "recording");
     }
     let mut last_flush = Instant::now();
-    let mut stack = FlightStack::new(cfg.stack());
+    let mut stack = FlightStack::new(tunables.stack);
+    let mut commands: std::collections::VecDeque<(u64, Command)> = Default::default();
+    let mut health = Health::default();
     let mut status = Status::default();
     let mut transitions = Vec::new();
     let mut landing_started_s = None;
@@ -110,7 +156,22 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Res
             imu_heading_rad: tel.heading_rad().filter(|_| fresh),
         };
         let vehicle = VehicleInput { flying: tel.flying(), serial_switch_on: tel.serial_switch_on().unwrap_or(false) };
-        let out = stack.step(&input, &vehicle, None, now);
+        // Safe point: between two steps, requests from the ground station take effect.
+        let mut param_note = None;
+        if let Some(link) = gcs.as_mut() {
+            while let Ok(req) = link.to_control.try_recv() {
+                match req {
+                    ToControl::Command { id, command } => commands.push_back((id, command)),
+                    ToControl::Tunables { stack: new, note } => {
+                        stack.set_config(*new);
+                        tracing::info!("{note}");
+                        param_note = Some(note);
+                    }
+                }
+            }
+        }
+        let command = commands.pop_front();
+        let out = stack.step(&input, &vehicle, command.map(|c| c.1), now);
         dev.autopilot.request(out.request, now);
         if let Some(f) = frame {
             latency.add(origin.elapsed().as_secs_f64() - f.t_sample_s);
@@ -124,6 +185,32 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Res
             sim.set_carrier_fast(out.state == State::Tracking);
         }
         status.update(now, &out, tel.battery_v(), tel.link_ok);
+        health.update(now, frame.is_some(), dev.servos.errors.load(std::sync::atomic::Ordering::Relaxed), stale);
+        if let Some(link) = &gcs {
+            if let Some((id, cmd)) = command {
+                link.tell(FromControl::CommandResult { id, refusal: out.refused.filter(|r| r.command == cmd) });
+            }
+            if let Some(t) = &out.transition {
+                link.tell(FromControl::Text { severity: severity_of(t.to), text: format!("state: {}: {}", t.to, t.reason) });
+            }
+            link.publish(Snapshot {
+                t_s: now,
+                state: out.state,
+                flying: tel.flying(),
+                attitude_rad: input.attitude_rad,
+                heading_rad: input.imu_heading_rad,
+                position_m: out.motion.map(|m| m.position_m).or(out.estimate.as_ref().ok().map(|e| e.position_m)),
+                velocity_mps: out.motion.map(|m| m.velocity_mps),
+                yaw_rad: out.yaw_rad,
+                confidence: out.estimate.as_ref().ok().map(|e| e.confidence),
+                setpoint_m: out.setpoint,
+                pad_m: stack.config().mission.landing_position(),
+                battery_v: tel.battery_v(),
+                camera_ok: health.camera_ok,
+                servos_ok: health.servos_ok,
+                autopilot_ok: tel.link_ok,
+            });
+        }
         if let Some(t) = &out.transition {
             tracing::info!(from = %t.from, to = %t.to, reason = %t.reason, "state: {}", t.to);
             transitions.push(format!("{:.2} {} -> {}: {}", t.at_s, t.from, t.to, t.reason));
@@ -155,7 +242,12 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Res
                 attitude_rad: input.attitude_rad,
                 battery_v: tel.battery_v(),
                 flying: tel.flying(),
-                event: out.transition.as_ref().map(|t| format!("state: {} ({})", t.to, t.reason)).unwrap_or_default(),
+                event: out
+                    .transition
+                    .as_ref()
+                    .map(|t| format!("state: {} ({})", t.to, t.reason))
+                    .or(param_note)
+                    .unwrap_or_default(),
             };
             if let Err(e) = r.append(&rec) {
                 tracing::error!(error = %e, "flight recorder: write failed; recording stops");
@@ -181,6 +273,15 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Res
     };
     status.finish();
     let final_state = stack.state();
+    if let Some(link) = gcs.take() {
+        let c = link.stop().await;
+        tracing::info!(
+            malformed = c.link.malformed,
+            signature_rejected = c.link.signature_rejected,
+            rate_limited = c.link.rate_limited,
+            "ground-station link counters"
+        );
+    }
 
     // Safe sequence. In flight the daemon hands control back to the RC pilot (the
     // autopilot's manual insists a pilot stands by); on the deck nothing moves.

@@ -70,6 +70,31 @@ pub enum Command {
     Abort,
     /// Motors off now, wherever the UAV is.
     Disarm,
+    /// Stay at the tracking position: like `Abort`, and the automatic approach waits for
+    /// an `Approach` command.
+    Hold,
+}
+
+impl Command {
+    pub fn name(self) -> &'static str {
+        match self {
+            Command::Takeoff => "take-off",
+            Command::Approach => "approach",
+            Command::Abort => "abort",
+            Command::Disarm => "disarm",
+            Command::Hold => "hold",
+        }
+    }
+}
+
+/// A command the mission did not carry out, and why.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Refusal {
+    pub command: Command,
+    pub reason: &'static str,
+    /// The state is right but a condition is not (pattern out of view, switch off): the
+    /// same command may succeed later. Otherwise the command makes no sense in this state.
+    pub retry_later: bool,
 }
 
 /// What to do when the pattern stays lost past the coasting time.
@@ -245,7 +270,7 @@ pub struct MissionOutput {
     pub flight: Flight,
     pub transition: Option<Transition>,
     /// A command that was refused in this state, with why.
-    pub refused: Option<(Command, &'static str)>,
+    pub refused: Option<Refusal>,
 }
 
 /// The mission.
@@ -268,6 +293,8 @@ pub struct Mission {
     last_step_s: Option<f64>,
     cut_started_s: Option<f64>,
     switch_was_on: Option<bool>,
+    /// A `Hold` keeps the automatic approach from starting.
+    approach_held: bool,
 }
 
 impl Mission {
@@ -290,6 +317,7 @@ impl Mission {
             last_step_s: None,
             cut_started_s: None,
             switch_was_on: None,
+            approach_held: false,
         }
     }
 
@@ -340,44 +368,55 @@ impl Mission {
         }
     }
 
-    fn handle_command(
-        &mut self,
-        cmd: Command,
-        inp: &MissionInput,
-    ) -> (Option<Transition>, Option<(Command, &'static str)>) {
+    fn handle_command(&mut self, cmd: Command, inp: &MissionInput) -> (Option<Transition>, Option<Refusal>) {
         let now = inp.now_s;
+        let deny = |reason| Some(Refusal { command: cmd, reason, retry_later: false });
+        let later = |reason| Some(Refusal { command: cmd, reason, retry_later: true });
+        let high = inp.position_m.is_some_and(|p| self.cfg.skid_height_m(p.z) > self.cfg.blind_landing_below_m);
         match (cmd, self.state) {
             (Command::Disarm, s) if s.airborne() || s == State::Idle || s == State::Landed => {
                 self.stopping = true;
                 (None, None)
             }
-            (Command::Disarm, _) => (None, Some((cmd, "the RC pilot has control"))),
+            (Command::Disarm, _) => (None, deny("the RC pilot has control")),
             (Command::Takeoff, State::Idle | State::Landed) => {
                 if !inp.serial_switch_on {
-                    return (None, Some((cmd, "serial switch on the RC is off")));
+                    return (None, later("serial switch on the RC is off"));
                 }
                 if inp.position_m.is_none() {
-                    return (None, Some((cmd, "pattern not in view")));
+                    return (None, later("pattern not in view"));
                 }
                 self.stopping = false;
+                self.approach_held = false;
                 (self.go(State::Start, now, "take-off commanded"), None)
             }
             (Command::Takeoff, State::Start | State::Departure | State::Tracking) => (None, None), // idempotent
-            (Command::Takeoff, _) => (None, Some((cmd, "not on the deck"))),
-            (Command::Approach, State::Tracking) => (self.begin_approach(inp, "approach commanded"), None),
+            (Command::Takeoff, _) => (None, deny("not on the deck")),
+            (Command::Approach, State::Tracking) => {
+                self.approach_held = false;
+                (self.begin_approach(inp, "approach commanded"), None)
+            }
             (Command::Approach, State::Approach | State::Landing) => (None, None),
-            (Command::Approach, _) => (None, Some((cmd, "approach starts from tracking only"))),
-            (Command::Abort, State::Departure | State::Approach) => (self.begin_tracking(inp, "abort commanded"), None),
-            (Command::Abort, State::Landing) => {
-                let high = inp.position_m.is_some_and(|p| self.cfg.skid_height_m(p.z) > self.cfg.blind_landing_below_m);
-                if high {
-                    (self.begin_tracking(inp, "abort commanded"), None)
-                } else {
-                    (None, Some((cmd, "below the landing cut-off: landing continues")))
-                }
+            (Command::Approach, _) => (None, deny("approach starts from tracking only")),
+            (Command::Abort | Command::Hold, State::Departure | State::Approach) => {
+                self.approach_held |= cmd == Command::Hold;
+                (self.begin_tracking(inp, &format!("{} commanded", cmd.name())), None)
+            }
+            (Command::Abort | Command::Hold, State::Landing) if high => {
+                self.approach_held |= cmd == Command::Hold;
+                (self.begin_tracking(inp, &format!("{} commanded", cmd.name())), None)
+            }
+            (Command::Abort | Command::Hold, State::Landing) => {
+                (None, later("below the landing cut-off: landing continues"))
             }
             (Command::Abort, State::Tracking) => (None, None),
-            (Command::Abort, _) => (None, Some((cmd, "nothing to abort"))),
+            (Command::Hold, State::Tracking) => {
+                self.approach_held = true;
+                (None, None)
+            }
+            (Command::Abort | Command::Hold, State::Lost) => (None, later("pattern lost: recovering first")),
+            (Command::Abort, _) => (None, deny("nothing to abort")),
+            (Command::Hold, _) => (None, deny("not in flight")),
         }
     }
 
@@ -514,7 +553,8 @@ impl Mission {
             State::Tracking => {
                 let (sp, vel) = self.ramp_step(now, cfg.tracking_position());
                 self.hold = sp;
-                if cfg.auto_approach_s >= 0.0 && now - self.entered_s >= cfg.auto_approach_s && transition.is_none() {
+                let auto = cfg.auto_approach_s >= 0.0 && !self.approach_held;
+                if auto && now - self.entered_s >= cfg.auto_approach_s && transition.is_none() {
                     transition = self.begin_approach(inp, "automatic approach");
                 }
                 Flight::Position { setpoint: sp, velocity: vel, thrust_scale: 1.0 }
@@ -616,7 +656,7 @@ mod tests {
         let pad = Some(m.config().landing_position());
         let mut i = input(0.0, None, false);
         i.command = Some(Command::Takeoff);
-        assert_eq!(m.step(&i).refused.map(|r| r.1), Some("pattern not in view"));
+        assert_eq!(m.step(&i).refused.map(|r| (r.reason, r.retry_later)), Some(("pattern not in view", true)));
         let mut i = input(0.1, pad, false);
         i.command = Some(Command::Takeoff);
         let out = m.step(&i);
@@ -633,7 +673,7 @@ mod tests {
         let mut i = input(0.0, Some(Vector3::new(0.6, 0.0, -0.02)), false);
         i.serial_switch_on = false;
         i.command = Some(Command::Takeoff);
-        assert_eq!(m.step(&i).refused.map(|r| r.1), Some("serial switch on the RC is off"));
+        assert_eq!(m.step(&i).refused.map(|r| r.reason), Some("serial switch on the RC is off"));
     }
 
     fn fly_to_tracking(m: &mut Mission) -> f64 {
@@ -734,6 +774,30 @@ mod tests {
         i.flying = false;
         i.now_s += 0.1;
         assert_eq!(m.step(&i).state, State::Idle);
+    }
+
+    #[test]
+    fn hold_returns_to_tracking_and_keeps_the_automatic_approach_waiting() {
+        let mut m = Mission::new(MissionConfig { auto_approach_s: 1.0, ..cfg() });
+        let t0 = fly_to_tracking(&mut m);
+        let p = Some(m.config().tracking_position());
+        let mut i = input(t0 + 1.5, p, true);
+        assert_eq!(m.step(&i).state, State::Approach, "automatic approach");
+        i.now_s += 0.1;
+        i.command = Some(Command::Hold);
+        assert_eq!(m.step(&i).transition.map(|t| t.reason), Some("hold commanded".to_string()));
+        i.command = None;
+        i.now_s += 5.0;
+        assert_eq!(m.step(&i).state, State::Tracking, "held past the approach delay");
+        i.command = Some(Command::Hold);
+        assert_eq!(m.step(&i).refused, None, "a repeated hold is accepted");
+        i.command = Some(Command::Approach);
+        assert_eq!(m.step(&i).state, State::Approach);
+        let mut idle = Mission::new(MissionConfig::default());
+        let mut j = input(0.0, p, false);
+        j.command = Some(Command::Hold);
+        let r = idle.step(&j).refused.unwrap();
+        assert_eq!((r.command, r.retry_later), (Command::Hold, false));
     }
 
     #[test]
