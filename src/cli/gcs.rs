@@ -116,8 +116,11 @@ async fn status(c: &mut GcsClient, hb: &HEARTBEAT_DATA) -> anyhow::Result<()> {
         .context("no SYS_STATUS from the vehicle")?;
     use MavSysStatusSensor as S;
     let health = |bits: S| if st.onboard_control_sensors_health.contains(bits) { "ok" } else { "FAULT" };
-    let battery =
-        if st.voltage_battery == u16::MAX { "unknown".into() } else { format!("{:.2} V", st.voltage_battery as f64 / 1000.0) };
+    let battery = if st.voltage_battery == u16::MAX {
+        "unknown".into()
+    } else {
+        format!("{:.2} V", st.voltage_battery as f64 / 1000.0)
+    };
     println!(
         "battery {battery}; camera {}, servos {}, autopilot link {}",
         health(S::MAV_SYS_STATUS_SENSOR_VISION_POSITION),
@@ -163,7 +166,10 @@ async fn watch(c: &mut GcsClient, duration_s: f64) -> anyhow::Result<()> {
             Some(MavMessage::STATUSTEXT(t)) => println!("[{:?}] {}", t.severity, status_text(&t)),
             Some(MavMessage::LOCAL_POSITION_NED(p)) if last_position.elapsed() >= Duration::from_secs(1) => {
                 last_position = tokio::time::Instant::now();
-                println!("position {:+.2} {:+.2} {:+.2} m, velocity {:+.2} {:+.2} {:+.2} m/s", p.x, p.y, p.z, p.vx, p.vy, p.vz);
+                println!(
+                    "position {:+.2} {:+.2} {:+.2} m, velocity {:+.2} {:+.2} {:+.2} m/s",
+                    p.x, p.y, p.z, p.vx, p.vy, p.vz
+                );
             }
             _ => {}
         }

@@ -191,7 +191,10 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Res
                 link.tell(FromControl::CommandResult { id, refusal: out.refused.filter(|r| r.command == cmd) });
             }
             if let Some(t) = &out.transition {
-                link.tell(FromControl::Text { severity: severity_of(t.to), text: format!("state: {}: {}", t.to, t.reason) });
+                link.tell(FromControl::Text {
+                    severity: severity_of(t.to),
+                    text: format!("state: {}: {}", t.to, t.reason),
+                });
             }
             link.publish(Snapshot {
                 t_s: now,

@@ -43,6 +43,8 @@ pub struct GcsClient {
     buf: Vec<u8>,
     /// The vehicle (system, component), once its heartbeat was seen.
     pub vehicle: Option<(u8, u8)>,
+    /// Send a heartbeat every second while waiting (off: play a ground station that died).
+    pub heartbeat: bool,
     /// The latest `STATUSTEXT`s received, oldest first.
     pub texts: VecDeque<String>,
     next_heartbeat: Instant,
@@ -66,6 +68,7 @@ impl GcsClient {
             inbox: VecDeque::new(),
             buf: vec![0u8; 4096],
             vehicle: None,
+            heartbeat: true,
             texts: VecDeque::new(),
             next_heartbeat: Instant::now(),
         })
@@ -75,6 +78,11 @@ impl GcsClient {
         self.transport.local_addr()
     }
 
+    /// The vehicle's address once it has spoken (UDP).
+    pub fn peer_addr(&self) -> Option<std::net::SocketAddr> {
+        self.transport.peer_addr()
+    }
+
     pub async fn send(&mut self, msg: &MavMessage) -> Result<(), ClientError> {
         let raw = self.encoder.encode(msg);
         self.transport.send(raw.raw_bytes()).await?;
@@ -82,7 +90,7 @@ impl GcsClient {
     }
 
     async fn heartbeat_if_due(&mut self) -> Result<(), ClientError> {
-        if Instant::now() >= self.next_heartbeat {
+        if self.heartbeat && Instant::now() >= self.next_heartbeat {
             self.next_heartbeat = Instant::now() + Duration::from_secs(1);
             let hb = HEARTBEAT_DATA {
                 mavtype: MavType::MAV_TYPE_GCS,
@@ -116,7 +124,7 @@ impl GcsClient {
                 }
                 return Ok(Some(m));
             }
-            let wake = deadline.min(self.next_heartbeat);
+            let wake = if self.heartbeat { deadline.min(self.next_heartbeat) } else { deadline };
             let r = tokio::time::timeout_at(wake, self.transport.recv(&mut self.buf)).await;
             let mut frames = Vec::new();
             match r {

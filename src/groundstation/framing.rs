@@ -22,7 +22,7 @@ const MAX_BUFFERED: usize = 4 * 1024;
 #[derive(Clone)]
 pub enum RawFrame {
     V1(MAVLinkV1MessageRaw),
-    V2(Box<MAVLinkV2MessageRaw>),
+    V2(MAVLinkV2MessageRaw),
 }
 
 impl RawFrame {
@@ -112,7 +112,7 @@ fn checked(bytes: &[u8]) -> Option<RawFrame> {
         let f = MAVLinkV1MessageRaw::from_bytes_unparsed(raw);
         f.has_valid_crc::<MavMessage>().then_some(RawFrame::V1(f))
     } else {
-        let mut raw = Box::new(MAVLinkV2MessageRaw::new());
+        let mut raw = MAVLinkV2MessageRaw::new();
         raw.as_mut_slice().get_mut(..bytes.len())?.copy_from_slice(bytes);
         raw.has_valid_crc::<MavMessage>().then_some(RawFrame::V2(raw))
     }

@@ -144,7 +144,8 @@ impl Encoder {
     }
 
     pub fn encode(&mut self, msg: &MavMessage) -> MAVLinkV2MessageRaw {
-        let header = MavHeader { system_id: self.system_id as u32, component_id: self.component_id, sequence: self.sequence };
+        let header =
+            MavHeader { system_id: self.system_id as u32, component_id: self.component_id, sequence: self.sequence };
         self.sequence = self.sequence.wrapping_add(1);
         let mut raw = MAVLinkV2MessageRaw::new();
         match &self.signer {
@@ -211,15 +212,8 @@ pub async fn start(cfg: &GroundstationConfig, tunables: Tunables, origin: Instan
     let (snap_tx, snap_rx) = watch::channel(Snapshot::default());
     let (stop_tx, stop_rx) = oneshot::channel();
     tracing::info!(connect = %cfg.connect, signed = cfg.key_file.is_some(), "ground-station link up");
-    let task = LinkTask {
-        transport,
-        address,
-        core,
-        encoder,
-        origin,
-        to_control: ctl_tx,
-        param_file: cfg.param_file.clone(),
-    };
+    let task =
+        LinkTask { transport, address, core, encoder, origin, to_control: ctl_tx, param_file: cfg.param_file.clone() };
     let join = tokio::spawn(task.serve(from_rx, snap_rx, stop_rx));
     Ok(LinkHandle {
         to_control: ctl_rx,
@@ -254,42 +248,34 @@ impl LinkTask {
     ) -> Counters {
         let mut decoder = FrameDecoder::default();
         let mut buf = vec![0u8; 4096];
-        let mut frames = Vec::new();
-        let mut counted_bad = 0;
         let mut ticker = tokio::time::interval(Duration::from_millis(20));
         ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         loop {
             let mut out = Outbox::default();
             let mut stopping = false;
+            let snap = *snapshot.borrow();
             tokio::select! {
                 _ = &mut stop => stopping = true,
-                r = self.transport.recv(&mut buf) => match r {
-                    Ok(Received::Datagram(n)) => {
-                        decoder.push(&buf[..n], &mut frames);
-                        decoder.end_of_datagram(&mut frames);
-                    }
-                    Ok(Received::Stream(n)) => decoder.push(&buf[..n], &mut frames),
-                    Err(e) => self.recover(e).await,
-                },
-                Some(m) = from_control.recv() => self.core.on_control(m, &mut out),
-                _ = ticker.tick() => {
-                    let s = *snapshot.borrow();
-                    self.core.tick(self.now_s(), &s, &mut out);
+                r = self.transport.recv(&mut buf) => {
+                    let (n, datagram) = match r {
+                        Ok(Received::Datagram(n)) => (n, true),
+                        Ok(Received::Stream(n)) => (n, false),
+                        Err(e) => {
+                            self.recover(e).await;
+                            (0, false)
+                        }
+                    };
+                    let signing_now = signing::signing_timestamp(SystemTime::now());
+                    self.core.receive(&mut decoder, &buf[..n], datagram, self.now_s(), signing_now, &snap, &mut out);
                 }
+                Some(m) = from_control.recv() => self.core.on_control(m, &mut out),
+                _ = ticker.tick() => self.core.tick(self.now_s(), &snap, &mut out),
             }
-            let snap = *snapshot.borrow();
-            let signing_now = signing::signing_timestamp(SystemTime::now());
-            for f in frames.drain(..) {
-                self.core.on_frame(&f, self.now_s(), signing_now, &snap, &mut out);
-            }
-            let bad = decoder.stats().bad_frames;
-            self.core.add_malformed(bad - counted_bad);
-            counted_bad = bad;
             if stopping {
                 while let Ok(m) = from_control.try_recv() {
                     self.core.on_control(m, &mut out);
                 }
-                out.messages.push(telemetry::heartbeat(&snap));
+                out.messages.push(telemetry::heartbeat(&snapshot.borrow()));
             }
             self.deliver(out).await;
             if stopping {
@@ -303,7 +289,9 @@ impl LinkTask {
     /// Hands requests to the control loop, persists parameters, sends messages.
     async fn deliver(&mut self, mut out: Outbox) {
         for r in std::mem::take(&mut out.to_control) {
-            if let Err(mpsc::error::TrySendError::Full(ToControl::Command { id, command })) = self.to_control.try_send(r) {
+            if let Err(mpsc::error::TrySendError::Full(ToControl::Command { id, command })) =
+                self.to_control.try_send(r)
+            {
                 let refusal = Refusal { command, reason: "control loop busy", retry_later: true };
                 self.core.on_control(FromControl::CommandResult { id, refusal: Some(refusal) }, &mut out);
             }

@@ -42,13 +42,27 @@ pub struct Param {
 
 macro_rules! real {
     ($name:literal, $min:expr, $max:expr, |$t:ident| $field:expr) => {
-        Param { name: $name, min: $min, max: $max, integer: false, get: |$t| $field as f64, set: |$t, v| $field = v as _ }
+        Param {
+            name: $name,
+            min: $min,
+            max: $max,
+            integer: false,
+            get: |$t| $field as f64,
+            set: |$t, v| $field = v as _,
+        }
     };
 }
 
 macro_rules! int {
     ($name:literal, $min:expr, $max:expr, |$t:ident| $field:expr) => {
-        Param { name: $name, min: $min, max: $max, integer: true, get: |$t| $field as f64, set: |$t, v| $field = v as _ }
+        Param {
+            name: $name,
+            min: $min,
+            max: $max,
+            integer: true,
+            get: |$t| $field as f64,
+            set: |$t, v| $field = v as _,
+        }
     };
 }
 
@@ -237,7 +251,9 @@ mod tests {
     fn names_follow_the_convention_and_defaults_are_in_bounds() {
         let t = tunables();
         for (i, p) in PARAMS.iter().enumerate() {
-            assert!(p.name.len() <= 16 && p.name.chars().all(|c| c.is_ascii_uppercase() || c.is_ascii_digit() || c == '_'));
+            assert!(
+                p.name.len() <= 16 && p.name.chars().all(|c| c.is_ascii_uppercase() || c.is_ascii_digit() || c == '_')
+            );
             assert_eq!(index_of(p.name), Some(i), "{} is listed twice", p.name);
             let v = t.get(i);
             assert!((p.min..=p.max).contains(&v), "{} default {v} outside {}..{}", p.name, p.min, p.max);

@@ -166,7 +166,7 @@ mod tests {
         let mut sig = [0u8; 6];
         raw.calculate_signature(&key.0, &mut sig);
         raw.signature_value_mut().copy_from_slice(&sig);
-        RawFrame::V2(Box::new(raw))
+        RawFrame::V2(raw)
     }
 
     #[test]

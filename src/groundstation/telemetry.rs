@@ -137,11 +137,14 @@ pub fn sys_status(s: &Snapshot, counters: &LinkCounters) -> MavMessage {
     use mavlink::dialects::common::MavSysStatusSensor as S;
     let camera = S::MAV_SYS_STATUS_SENSOR_VISION_POSITION;
     let servos = S::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL;
-    let autopilot = S::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | S::MAV_SYS_STATUS_SENSOR_3D_GYRO | S::MAV_SYS_STATUS_SENSOR_3D_ACCEL;
+    let autopilot =
+        S::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | S::MAV_SYS_STATUS_SENSOR_3D_GYRO | S::MAV_SYS_STATUS_SENSOR_3D_ACCEL;
     let battery = S::MAV_SYS_STATUS_SENSOR_BATTERY;
     let present = camera | servos | autopilot | battery;
     let mut health = S::empty();
-    for (ok, bits) in [(s.camera_ok, camera), (s.servos_ok, servos), (s.autopilot_ok, autopilot), (s.battery_v.is_some(), battery)] {
+    for (ok, bits) in
+        [(s.camera_ok, camera), (s.servos_ok, servos), (s.autopilot_ok, autopilot), (s.battery_v.is_some(), battery)]
+    {
         if ok {
             health |= bits;
         }

@@ -93,6 +93,14 @@ impl Transport {
         }
     }
 
+    /// Where sends go (UDP): the fixed target, or whoever spoke last.
+    pub fn peer_addr(&self) -> Option<SocketAddr> {
+        match self {
+            Transport::Udp { peer, .. } => *peer,
+            Transport::Serial { .. } => None,
+        }
+    }
+
     /// Waits for bytes. Cancel-safe: nothing is lost if the future is dropped.
     pub async fn recv(&mut self, buf: &mut [u8]) -> std::io::Result<Received> {
         match self {

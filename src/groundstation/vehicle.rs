@@ -6,7 +6,7 @@
 
 use mavlink::dialects::common::*;
 
-use super::framing::RawFrame;
+use super::framing::{FrameDecoder, RawFrame};
 use super::params::{GcsLossAction, SetError, Tunables, PARAMS};
 use super::signing::{Verdict, Verifier};
 use super::telemetry::{self, LinkCounters, Snapshot};
@@ -37,9 +37,15 @@ pub struct LinkSettings {
 /// A request to the control loop, applied between two steps.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ToControl {
-    Command { id: u64, command: Command },
+    Command {
+        id: u64,
+        command: Command,
+    },
     /// New tunables; `note` goes into the flight log.
-    Tunables { stack: Box<StackConfig>, note: String },
+    Tunables {
+        stack: Box<StackConfig>,
+        note: String,
+    },
 }
 
 /// What the control loop tells the link.
@@ -143,9 +149,29 @@ impl VehicleLink {
         &self.tunables
     }
 
-    /// Frames the decoder threw away count as malformed too.
-    pub fn add_malformed(&mut self, n: u64) {
-        self.counters.link.malformed += n;
+    /// Bytes from the transport: reassembled by `decoder` (a datagram ends with the call),
+    /// each frame handled; what the decoder threw away counts as malformed.
+    #[allow(clippy::too_many_arguments)]
+    pub fn receive(
+        &mut self,
+        decoder: &mut FrameDecoder,
+        bytes: &[u8],
+        datagram: bool,
+        now_s: f64,
+        signing_now: u64,
+        snap: &Snapshot,
+        out: &mut Outbox,
+    ) {
+        let bad_before = decoder.stats().bad_frames;
+        let mut frames = Vec::new();
+        decoder.push(bytes, &mut frames);
+        if datagram {
+            decoder.end_of_datagram(&mut frames);
+        }
+        self.counters.link.malformed += decoder.stats().bad_frames - bad_before;
+        for f in &frames {
+            self.on_frame(f, now_s, signing_now, snap, out);
+        }
     }
 
     pub fn text(&mut self, severity: MavSeverity, text: &str, out: &mut Outbox) {
@@ -191,7 +217,8 @@ impl VehicleLink {
             self.counters.link.malformed += 1;
             return;
         };
-        let protected = matches!(msg, MavMessage::COMMAND_LONG(_) | MavMessage::PARAM_SET(_) | MavMessage::COMMAND_INT(_));
+        let protected =
+            matches!(msg, MavMessage::COMMAND_LONG(_) | MavMessage::PARAM_SET(_) | MavMessage::COMMAND_INT(_));
         let verdict = match self.verifier.as_mut() {
             Some(v) => v.check(frame, signing_now),
             None => Verdict::Valid,
@@ -338,7 +365,14 @@ impl VehicleLink {
         self.request(command, c.command, Some(sender), now_s, out);
     }
 
-    fn request(&mut self, command: Command, mav_cmd: MavCmd, requester: Option<(u8, u8)>, now_s: f64, out: &mut Outbox) {
+    fn request(
+        &mut self,
+        command: Command,
+        mav_cmd: MavCmd,
+        requester: Option<(u8, u8)>,
+        now_s: f64,
+        out: &mut Outbox,
+    ) {
         let id = self.next_id;
         self.next_id += 1;
         self.pending.push(Pending { id, command, mav_cmd, requester, deadline_s: now_s + COMMAND_TIMEOUT_S });
@@ -359,7 +393,11 @@ impl VehicleLink {
                     }
                     Some(r) => {
                         self.counters.commands_refused += 1;
-                        self.text(MavSeverity::MAV_SEVERITY_WARNING, &format!("{} refused: {}", r.command.name(), r.reason), out);
+                        self.text(
+                            MavSeverity::MAV_SEVERITY_WARNING,
+                            &format!("{} refused: {}", r.command.name(), r.reason),
+                            out,
+                        );
                         if r.retry_later {
                             MavResult::MAV_RESULT_TEMPORARILY_REJECTED
                         } else {
@@ -376,15 +414,15 @@ impl VehicleLink {
     /// command timeouts.
     pub fn tick(&mut self, now_s: f64, snap: &Snapshot, out: &mut Outbox) {
         if now_s >= self.next_heartbeat_s {
-            self.next_heartbeat_s = now_s + 1.0 / self.cfg.heartbeat_hz;
+            self.next_heartbeat_s = next_due(self.next_heartbeat_s, now_s, 1.0 / self.cfg.heartbeat_hz);
             out.messages.push(telemetry::heartbeat(snap));
         }
         if now_s >= self.next_status_s {
-            self.next_status_s = now_s + 1.0 / self.cfg.status_hz;
+            self.next_status_s = next_due(self.next_status_s, now_s, 1.0 / self.cfg.status_hz);
             out.messages.push(telemetry::sys_status(snap, &self.counters.link));
         }
         if now_s >= self.next_telemetry_s {
-            self.next_telemetry_s = now_s + 1.0 / self.cfg.telemetry_hz;
+            self.next_telemetry_s = next_due(self.next_telemetry_s, now_s, 1.0 / self.cfg.telemetry_hz);
             out.messages.extend(telemetry::attitude(snap));
             out.messages.extend(telemetry::local_position(snap));
             out.messages.push(telemetry::landing_target(snap));
@@ -433,8 +471,19 @@ impl VehicleLink {
             GcsLossAction::Land => Command::Approach,
         };
         self.last_loss_action_s = now_s;
-        let mav_cmd = if command == Command::Hold { MavCmd::MAV_CMD_DO_PAUSE_CONTINUE } else { MavCmd::MAV_CMD_NAV_LAND };
+        let mav_cmd =
+            if command == Command::Hold { MavCmd::MAV_CMD_DO_PAUSE_CONTINUE } else { MavCmd::MAV_CMD_NAV_LAND };
         self.request(command, mav_cmd, None, now_s, out);
+    }
+}
+
+/// The next due time on a fixed grid, so that late ticks do not slow the rate; after a
+/// long gap the grid restarts at `now_s`.
+fn next_due(due_s: f64, now_s: f64, period_s: f64) -> f64 {
+    if now_s - due_s > period_s {
+        now_s + period_s
+    } else {
+        due_s + period_s
     }
 }
 
@@ -451,4 +500,347 @@ fn ack(command: MavCmd, result: MavResult, to: (u8, u8)) -> MavMessage {
         target_component: to.1,
         ..Default::default()
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::groundstation::signing::SigningKey;
+    use crate::groundstation::Encoder;
+    use crate::mission::State;
+
+    const VEHICLE: (u8, u8) = (1, 191);
+
+    fn link(key: Option<&SigningKey>) -> VehicleLink {
+        let settings = LinkSettings {
+            system_id: VEHICLE.0,
+            component_id: VEHICLE.1,
+            heartbeat_hz: 1.0,
+            status_hz: 2.0,
+            telemetry_hz: 10.0,
+            inbound_max_hz: 50.0,
+        };
+        let tunables =
+            Tunables { stack: StackConfig::default(), gcs_loss_timeout_s: 2.0, gcs_loss_action: GcsLossAction::Land };
+        VehicleLink::new(settings, tunables, key.cloned().map(Verifier::new))
+    }
+
+    /// A frame from the ground station (255/190), signed with `key` if given.
+    fn frame(msg: &MavMessage, key: Option<&SigningKey>) -> RawFrame {
+        let raw = Encoder::new(255, 190, key.map(|k| k.signer(0))).encode(msg);
+        let mut out = Vec::new();
+        let mut d = crate::groundstation::framing::FrameDecoder::default();
+        d.push(raw.raw_bytes(), &mut out);
+        out.pop().expect("one frame")
+    }
+
+    fn command(cmd: MavCmd, p1: f32, p2: f32) -> MavMessage {
+        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            command: cmd,
+            param1: p1,
+            param2: p2,
+            target_system: VEHICLE.0,
+            target_component: VEHICLE.1,
+            ..Default::default()
+        })
+    }
+
+    fn acks(out: &Outbox) -> Vec<MavResult> {
+        out.messages
+            .iter()
+            .filter_map(|m| match m {
+                MavMessage::COMMAND_ACK(a) => Some(a.result),
+                _ => None,
+            })
+            .collect()
+    }
+
+    fn texts(out: &Outbox) -> Vec<String> {
+        out.messages
+            .iter()
+            .filter_map(|m| match m {
+                MavMessage::STATUSTEXT(t) => Some(crate::groundstation::client::status_text(t)),
+                _ => None,
+            })
+            .collect()
+    }
+
+    fn sent_command(out: &Outbox) -> Option<(u64, Command)> {
+        out.to_control.iter().find_map(|r| match r {
+            ToControl::Command { id, command } => Some((*id, *command)),
+            _ => None,
+        })
+    }
+
+    fn airborne() -> Snapshot {
+        Snapshot { state: State::Tracking, flying: true, ..Default::default() }
+    }
+
+    #[test]
+    fn commands_go_to_the_control_loop_and_its_answer_becomes_the_ack() {
+        let mut l = link(None);
+        let snap = Snapshot::default();
+        let cases = [
+            (MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0, Command::Takeoff),
+            (MavCmd::MAV_CMD_NAV_LAND, 0.0, Command::Approach),
+            (MavCmd::MAV_CMD_DO_GO_AROUND, 0.0, Command::Abort),
+            (MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, 0.0, Command::Hold),
+            (MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 0.0, Command::Disarm),
+        ];
+        for (cmd, p1, expected) in cases {
+            let mut out = Outbox::default();
+            l.on_frame(&frame(&command(cmd, p1, 0.0), None), 0.0, 0, &snap, &mut out);
+            let (id, sent) = sent_command(&out).expect("forwarded");
+            assert_eq!(sent, expected);
+            assert!(acks(&out).is_empty(), "no ack before the control loop answers");
+            let mut out = Outbox::default();
+            l.on_control(FromControl::CommandResult { id, refusal: None }, &mut out);
+            assert_eq!(acks(&out), [MavResult::MAV_RESULT_ACCEPTED]);
+        }
+        let mut out = Outbox::default();
+        l.on_frame(&frame(&command(MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0, 0.0), None), 0.1, 0, &snap, &mut out);
+        let (id, _) = sent_command(&out).unwrap();
+        let refusal = Refusal { command: Command::Takeoff, reason: "pattern not in view", retry_later: true };
+        let mut out = Outbox::default();
+        l.on_control(FromControl::CommandResult { id, refusal: Some(refusal) }, &mut out);
+        assert_eq!(acks(&out), [MavResult::MAV_RESULT_TEMPORARILY_REJECTED]);
+        assert_eq!(texts(&out), ["take-off refused: pattern not in view"]);
+        let mut out = Outbox::default();
+        l.on_frame(&frame(&command(MavCmd::MAV_CMD_NAV_LAND, 0.0, 0.0), None), 0.2, 0, &snap, &mut out);
+        let (id, _) = sent_command(&out).unwrap();
+        let refusal =
+            Refusal { command: Command::Approach, reason: "approach starts from tracking only", retry_later: false };
+        let mut out = Outbox::default();
+        l.on_control(FromControl::CommandResult { id, refusal: Some(refusal) }, &mut out);
+        assert_eq!(acks(&out), [MavResult::MAV_RESULT_DENIED]);
+        assert_eq!(l.counters().commands_refused, 2);
+    }
+
+    #[test]
+    fn disarm_in_flight_needs_force_arming_is_refused_and_unknown_commands_unsupported() {
+        let mut l = link(None);
+        let mut out = Outbox::default();
+        let disarm = command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 0.0);
+        l.on_frame(&frame(&disarm, None), 0.0, 0, &airborne(), &mut out);
+        assert_eq!(acks(&out), [MavResult::MAV_RESULT_DENIED]);
+        assert!(sent_command(&out).is_none());
+        let mut out = Outbox::default();
+        let forced = command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 0.0, FORCE_DISARM);
+        l.on_frame(&frame(&forced, None), 0.1, 0, &airborne(), &mut out);
+        assert_eq!(sent_command(&out).map(|c| c.1), Some(Command::Disarm));
+        for (cmd, p1, result) in [
+            (MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, MavResult::MAV_RESULT_DENIED),
+            (MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, 1.0, MavResult::MAV_RESULT_UNSUPPORTED),
+            (MavCmd::MAV_CMD_DO_SET_MODE, 0.0, MavResult::MAV_RESULT_UNSUPPORTED),
+        ] {
+            let mut out = Outbox::default();
+            l.on_frame(&frame(&command(cmd, p1, 0.0), None), 0.2, 0, &airborne(), &mut out);
+            assert_eq!(acks(&out), [result], "{cmd:?}");
+            assert!(sent_command(&out).is_none());
+        }
+        // Addressed to another vehicle: not ours to answer.
+        let mut other = command(MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0, 0.0);
+        if let MavMessage::COMMAND_LONG(c) = &mut other {
+            c.target_system = 7;
+        }
+        let mut out = Outbox::default();
+        l.on_frame(&frame(&other, None), 0.3, 0, &airborne(), &mut out);
+        assert!(out.messages.is_empty() && out.to_control.is_empty());
+    }
+
+    #[test]
+    fn an_unanswered_command_is_rejected_for_now_after_a_second() {
+        let mut l = link(None);
+        let mut out = Outbox::default();
+        l.on_frame(
+            &frame(&command(MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0, 0.0), None),
+            0.0,
+            0,
+            &Snapshot::default(),
+            &mut out,
+        );
+        let mut out = Outbox::default();
+        l.tick(0.5, &Snapshot::default(), &mut out);
+        assert!(acks(&out).is_empty());
+        let mut out = Outbox::default();
+        l.tick(1.1, &Snapshot::default(), &mut out);
+        assert_eq!(acks(&out), [MavResult::MAV_RESULT_TEMPORARILY_REJECTED]);
+        assert!(texts(&out).iter().any(|t| t.contains("did not answer")));
+    }
+
+    #[test]
+    fn with_a_key_only_correctly_signed_commands_and_sets_pass() {
+        let key = SigningKey::from_passphrase("vehicle");
+        let stranger = SigningKey::from_passphrase("stranger");
+        let mut l = link(Some(&key));
+        let snap = Snapshot::default();
+        let now = crate::groundstation::signing::signing_timestamp(std::time::SystemTime::now());
+        let takeoff = command(MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0, 0.0);
+        for (signer, forwarded) in [(None, false), (Some(&stranger), false), (Some(&key), true)] {
+            let mut out = Outbox::default();
+            l.on_frame(&frame(&takeoff, signer), 10.0, now, &snap, &mut out);
+            assert_eq!(sent_command(&out).is_some(), forwarded);
+            if !forwarded {
+                assert_eq!(acks(&out), [MavResult::MAV_RESULT_DENIED]);
+            }
+        }
+        let set = MavMessage::PARAM_SET(PARAM_SET_DATA {
+            param_value: 3.0,
+            target_system: VEHICLE.0,
+            target_component: VEHICLE.1,
+            param_id: "PID_XY_P".into(),
+            param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+        });
+        let mut out = Outbox::default();
+        l.on_frame(&frame(&set, None), 10.1, now, &snap, &mut out);
+        assert!(out.to_control.is_empty() && !out.params_changed);
+        assert!(matches!(&out.messages[0], MavMessage::PARAM_VALUE(p) if p.param_value == 9.0), "echoes the old value");
+        // Reading stays open.
+        let read = MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA { target_system: 1, target_component: 0 });
+        let mut out = Outbox::default();
+        l.on_frame(&frame(&read, None), 10.2, now, &snap, &mut out);
+        assert_eq!(out.messages.len(), PARAMS.len());
+        let c = l.counters();
+        assert_eq!((c.unsigned_rejected, c.bad_signature, c.link.signature_rejected), (2, 1, 3));
+    }
+
+    #[test]
+    fn parameter_sets_change_the_stack_or_echo_the_unchanged_value() {
+        let mut l = link(None);
+        let set = |v: f32| {
+            MavMessage::PARAM_SET(PARAM_SET_DATA {
+                param_value: v,
+                target_system: VEHICLE.0,
+                target_component: VEHICLE.1,
+                param_id: "PID_XY_P".into(),
+                param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+            })
+        };
+        let mut out = Outbox::default();
+        l.on_frame(&frame(&set(6.0), None), 0.0, 0, &Snapshot::default(), &mut out);
+        assert!(out.params_changed);
+        let Some(ToControl::Tunables { stack, note }) = out.to_control.first() else { panic!("no tunables") };
+        assert_eq!((stack.control.xy.kp, note.as_str()), (6.0, "param PID_XY_P = 6 (was 9)"));
+        let mut out = Outbox::default();
+        l.on_frame(&frame(&set(60.0), None), 0.1, 0, &Snapshot::default(), &mut out);
+        assert!(!out.params_changed && out.to_control.is_empty());
+        assert!(matches!(&out.messages[0], MavMessage::PARAM_VALUE(p) if p.param_value == 6.0));
+        assert!(texts(&out)[0].contains("outside"), "{:?}", texts(&out));
+    }
+
+    #[test]
+    fn losing_the_ground_station_runs_the_action_and_its_return_is_reported() {
+        let mut l = link(None);
+        let gcs_heartbeat =
+            MavMessage::HEARTBEAT(HEARTBEAT_DATA { mavtype: MavType::MAV_TYPE_GCS, ..Default::default() });
+        let mut out = Outbox::default();
+        l.tick(0.0, &airborne(), &mut out);
+        l.tick(10.0, &airborne(), &mut out);
+        assert!(sent_command(&out).is_none(), "no ground station yet: nothing to lose");
+        l.on_frame(&frame(&gcs_heartbeat, None), 10.0, 0, &airborne(), &mut out);
+        let mut out = Outbox::default();
+        l.tick(11.5, &airborne(), &mut out);
+        assert!(texts(&out).iter().all(|t| !t.contains("lost")));
+        l.tick(12.5, &airborne(), &mut out);
+        assert!(texts(&out).iter().any(|t| t == "failsafe: ground station lost: approach and land"));
+        assert_eq!(sent_command(&out).map(|c| c.1), Some(Command::Approach));
+        let mut out = Outbox::default();
+        l.tick(12.9, &airborne(), &mut out);
+        assert!(sent_command(&out).is_none(), "re-issued once a second, not every tick");
+        l.tick(13.6, &airborne(), &mut out);
+        assert!(sent_command(&out).is_some());
+        let mut out = Outbox::default();
+        l.on_frame(&frame(&gcs_heartbeat, None), 14.0, 0, &airborne(), &mut out);
+        assert_eq!(texts(&out), ["ground station back after 1.5 s"]);
+    }
+
+    #[test]
+    fn inbound_floods_are_cut_to_the_rate_limit() {
+        let mut l = link(None);
+        let hb = frame(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()), None);
+        let mut out = Outbox::default();
+        for i in 0..1000 {
+            l.on_frame(&hb, 1.0 + i as f64 * 1e-4, 0, &Snapshot::default(), &mut out);
+        }
+        let limited = l.counters().link.rate_limited;
+        // 50 in the burst plus 50/s over the 0.1 s the flood lasted.
+        assert!((940..=960).contains(&limited), "{limited}");
+    }
+
+    #[test]
+    fn telemetry_follows_its_schedule() {
+        let mut l = link(None);
+        let snap = Snapshot {
+            attitude_rad: Some((0.0, 0.0)),
+            position_m: Some(nalgebra::Vector3::new(1.2, 0.0, 0.3)),
+            ..airborne()
+        };
+        let mut count = std::collections::HashMap::new();
+        for i in 0..500 {
+            let mut out = Outbox::default();
+            l.tick(i as f64 * 0.02, &snap, &mut out);
+            for m in &out.messages {
+                *count.entry(mavlink::Message::message_name(m)).or_insert(0) += 1;
+            }
+        }
+        assert_eq!(count["HEARTBEAT"], 10);
+        assert_eq!(count["SYS_STATUS"], 20);
+        assert_eq!(count["LOCAL_POSITION_NED"], 100);
+        assert_eq!(count["ATTITUDE"], 100);
+        assert_eq!(count["LANDING_TARGET"], 100);
+    }
+
+    mod inbound {
+        use super::*;
+        use proptest::prelude::*;
+
+        fn takeoff_bytes(key: &SigningKey) -> Vec<u8> {
+            let msg = command(MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0, 0.0);
+            Encoder::new(255, 190, Some(key.signer(0))).encode(&msg).raw_bytes().to_vec()
+        }
+
+        proptest! {
+            /// Arbitrary chunks of bytes, as datagrams or a stream: no panic, a bounded
+            /// buffer, and nothing forwarded that was not signed.
+            #[test]
+            fn random_bytes_neither_panic_nor_command(
+                chunks in proptest::collection::vec(proptest::collection::vec(any::<u8>(), 0..400), 0..20),
+                datagrams in any::<bool>(),
+            ) {
+                let key = SigningKey::from_passphrase("k");
+                let mut l = link(Some(&key));
+                let mut d = FrameDecoder::default();
+                let mut out = Outbox::default();
+                for (i, c) in chunks.iter().enumerate() {
+                    l.receive(&mut d, c, datagrams, i as f64 * 0.01, 1 << 40, &airborne(), &mut out);
+                    l.tick(i as f64 * 0.01, &airborne(), &mut out);
+                }
+                prop_assert!(out.to_control.is_empty());
+                let input: usize = chunks.iter().map(Vec::len).sum();
+                prop_assert!(d.stats().dropped_bytes as usize <= input);
+            }
+
+            /// A signed command inside noise (without start markers) is always found, in
+            /// any split of the stream.
+            #[test]
+            fn a_command_in_noise_is_recovered(
+                before in proptest::collection::vec(any::<u8>().prop_filter("no STX", |b| *b != 0xFD && *b != 0xFE), 0..100),
+                after in proptest::collection::vec(any::<u8>(), 0..100),
+                cut in any::<prop::sample::Index>(),
+            ) {
+                let key = SigningKey::from_passphrase("k");
+                let mut l = link(Some(&key));
+                let mut d = FrameDecoder::default();
+                let mut out = Outbox::default();
+                let mut stream = before.clone();
+                stream.extend(takeoff_bytes(&key));
+                stream.extend(&after);
+                let at = cut.index(stream.len() + 1);
+                let now = crate::groundstation::signing::signing_timestamp(std::time::SystemTime::now());
+                l.receive(&mut d, &stream[..at], false, 0.0, now, &Snapshot::default(), &mut out);
+                l.receive(&mut d, &stream[at..], false, 0.0, now, &Snapshot::default(), &mut out);
+                prop_assert_eq!(sent_command(&out).map(|c| c.1), Some(Command::Takeoff));
+            }
+        }
+    }
 }

@@ -1,0 +1,287 @@
+//! The ground-station link end to end: the simulated daemon in real time on loopback,
+//! driven by the crate's own client and by pymavlink, an independent implementation.
+
+use std::path::Path;
+use std::time::Duration;
+
+use irland::config::Config;
+use irland::daemon::{self, Exit};
+use irland::groundstation::client::GcsClient;
+use irland::groundstation::params::PARAMS;
+use irland::groundstation::signing::SigningKey;
+use irland::groundstation::telemetry::state_of_custom_mode;
+use irland::groundstation::vehicle::FORCE_DISARM;
+use irland::groundstation::Encoder;
+use irland::mission::State;
+use mavlink::dialects::common::*;
+
+/// One real-time mission at a time: simulated worlds flying at once starve each other.
+static REAL_TIME: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+
+fn sim_config(port: u16, extra: &[String]) -> Config {
+    let mut overrides = vec![
+        "mission.auto_takeoff=false".to_string(),
+        "mission.auto_approach_s=-1".to_string(),
+        format!("groundstation.connect=\"udpout:127.0.0.1:{port}\""),
+    ];
+    overrides.extend_from_slice(extra);
+    Config::load(&Path::new(ROOT).join("config/sim.toml"), &overrides).unwrap()
+}
+
+/// A client listening on a free loopback port, as QGroundControl listens on 14550.
+async fn listening_client(key: Option<&SigningKey>) -> (GcsClient, u16) {
+    let c = GcsClient::connect("udpin:127.0.0.1:0", key).await.unwrap();
+    let port = c.local_addr().unwrap().port();
+    (c, port)
+}
+
+async fn wait_state(c: &mut GcsClient, state: State, timeout_s: u64) {
+    let got = c
+        .wait_for(Duration::from_secs(timeout_s), |(_, _, m)| match m {
+            MavMessage::HEARTBEAT(hb) if hb.mavtype == MavType::MAV_TYPE_QUADROTOR => {
+                (state_of_custom_mode(hb.custom_mode) == Some(state)).then_some(())
+            }
+            _ => None,
+        })
+        .await
+        .unwrap();
+    assert!(got.is_some(), "never reached {state}; texts {:?}", c.texts);
+}
+
+async fn sys_status(c: &mut GcsClient) -> SYS_STATUS_DATA {
+    c.wait_for(Duration::from_secs(2), |(_, _, m)| match m {
+        MavMessage::SYS_STATUS(s) => Some(s.clone()),
+        _ => None,
+    })
+    .await
+    .unwrap()
+    .expect("SYS_STATUS")
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_operator_tunes_and_flies_the_mission_from_the_ground_station() {
+    let _guard = REAL_TIME.lock().await;
+    let (mut c, port) = listening_client(None).await;
+    let logs = tempfile::tempdir().unwrap();
+    let cfg = sim_config(port, &[format!("record.dir=\"{}\"", logs.path().display())]);
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let daemon = tokio::spawn(daemon::run(cfg, async move {
+        let _ = stop_rx.await;
+    }));
+
+    let hb = c.wait_vehicle(Duration::from_secs(10)).await.unwrap();
+    assert_eq!((hb.mavtype, state_of_custom_mode(hb.custom_mode)), (MavType::MAV_TYPE_QUADROTOR, Some(State::Idle)));
+    assert!(!hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED));
+    let health = sys_status(&mut c).await.onboard_control_sensors_health;
+    assert!(health.contains(MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_VISION_POSITION), "{health:?}");
+
+    let table = c.param_list().await.unwrap();
+    assert_eq!(table.len(), PARAMS.len());
+    assert_eq!(table.iter().find(|(n, _)| n == "PID_XY_P").map(|p| p.1), Some(9.0));
+    assert_eq!(c.param_set("PID_XY_P", 8.0).await.unwrap(), 8.0);
+    assert_eq!(c.param_get("PID_XY_P").await.unwrap(), 8.0);
+    assert_eq!(c.param_set("PID_XY_P", 80.0).await.unwrap(), 8.0, "out of range: unchanged");
+
+    let zeros = [0.0; 7];
+    assert_eq!(c.command(MavCmd::MAV_CMD_NAV_LAND, zeros).await.unwrap(), MavResult::MAV_RESULT_DENIED);
+    assert_eq!(c.command(MavCmd::MAV_CMD_NAV_TAKEOFF, zeros).await.unwrap(), MavResult::MAV_RESULT_ACCEPTED);
+    wait_state(&mut c, State::Tracking, 30).await;
+    assert!(c.texts.iter().any(|t| t.starts_with("state: tracking")), "{:?}", c.texts);
+    // Position telemetry: NED from the pattern, the camera ahead (north) and above (z < 0).
+    let pos = c
+        .wait_for(Duration::from_secs(1), |(_, _, m)| match m {
+            MavMessage::LOCAL_POSITION_NED(p) => Some(p.clone()),
+            _ => None,
+        })
+        .await
+        .unwrap()
+        .unwrap();
+    assert!((pos.x - 1.2).abs() < 0.15 && pos.z < -0.1, "{pos:?}");
+    let disarm = |force: f32| [0.0, force, 0.0, 0.0, 0.0, 0.0, 0.0];
+    assert_eq!(
+        c.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, disarm(0.0)).await.unwrap(),
+        MavResult::MAV_RESULT_DENIED
+    );
+    assert_eq!(
+        c.command(MavCmd::MAV_CMD_NAV_TAKEOFF, zeros).await.unwrap(),
+        MavResult::MAV_RESULT_ACCEPTED,
+        "idempotent"
+    );
+    assert_eq!(c.command(MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, zeros).await.unwrap(), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(c.command(MavCmd::MAV_CMD_NAV_LAND, zeros).await.unwrap(), MavResult::MAV_RESULT_ACCEPTED);
+    wait_state(&mut c, State::Landed, 30).await;
+
+    let report = daemon.await.unwrap().unwrap();
+    drop(stop_tx);
+    assert_eq!(report.exit, Exit::Landed);
+    let flight_log = std::fs::read_dir(logs.path()).unwrap().next().unwrap().unwrap().path().join("flight.csv");
+    let log = std::fs::read_to_string(flight_log).unwrap();
+    assert!(log.contains("param PID_XY_P = 8 (was 9)"), "the change is in the flight log");
+    assert!(c.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, disarm(FORCE_DISARM)).await.is_err(), "the daemon is gone");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_signed_link_obeys_only_its_key_and_counts_the_rest() {
+    let _guard = REAL_TIME.lock().await;
+    let dir = tempfile::tempdir().unwrap();
+    let key = SigningKey::from_passphrase("irland test bench");
+    let key_file = dir.path().join("mavlink.key");
+    std::fs::write(&key_file, key_hex("irland test bench")).unwrap();
+    let params = dir.path().join("params.toml");
+    let (mut c, port) = listening_client(None).await;
+    let cfg = sim_config(
+        port,
+        &[
+            format!("groundstation.key_file=\"{}\"", key_file.display()),
+            format!("groundstation.param_file=\"{}\"", params.display()),
+        ],
+    );
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let daemon = tokio::spawn(daemon::run(cfg, async move {
+        let _ = stop_rx.await;
+    }));
+    c.wait_vehicle(Duration::from_secs(10)).await.unwrap();
+    let zeros = [0.0; 7];
+    assert_eq!(c.command(MavCmd::MAV_CMD_NAV_TAKEOFF, zeros).await.unwrap(), MavResult::MAV_RESULT_DENIED);
+    assert_eq!(c.param_set("PID_Z_P", 1000.0).await.unwrap(), 1100.0, "unsigned set refused");
+    assert_eq!(c.param_get("PID_Z_P").await.unwrap(), 1100.0, "reading is open");
+    drop(c);
+
+    let stranger = SigningKey::from_passphrase("not the key");
+    let mut s = reconnect(port, Some(&stranger)).await;
+    assert_eq!(s.command(MavCmd::MAV_CMD_NAV_TAKEOFF, zeros).await.unwrap(), MavResult::MAV_RESULT_DENIED);
+    drop(s);
+
+    let mut k = reconnect(port, Some(&key)).await;
+    assert_eq!(k.param_set("PID_Z_P", 1000.0).await.unwrap(), 1000.0);
+    // A recorded signed frame played back is a replay.
+    let raw = Encoder::new(255, 190, Some(key.signer(3))).encode(&MavMessage::PARAM_SET(PARAM_SET_DATA {
+        param_value: 1050.0,
+        target_system: 1,
+        target_component: 191,
+        param_id: "PID_Z_P".into(),
+        param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+    }));
+    let before = sys_status(&mut k).await.errors_count1;
+    let replayer = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let vehicle = k.peer_addr().expect("the vehicle has spoken");
+    for _ in 0..2 {
+        replayer.send_to(raw.raw_bytes(), vehicle).unwrap();
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let mut after = before;
+    for _ in 0..10 {
+        after = sys_status(&mut k).await.errors_count1;
+        if after > before {
+            break;
+        }
+    }
+    assert_eq!(after, before + 1, "the second copy is refused");
+    assert_eq!(k.param_get("PID_Z_P").await.unwrap(), 1050.0, "the first copy was applied");
+    assert_eq!(k.command(MavCmd::MAV_CMD_NAV_TAKEOFF, zeros).await.unwrap(), MavResult::MAV_RESULT_ACCEPTED);
+    wait_state(&mut k, State::Departure, 10).await;
+    let _ = stop_tx.send(());
+    let report = daemon.await.unwrap().unwrap();
+    assert_eq!(report.exit, Exit::Signal);
+    let saved = std::fs::read_to_string(&params).unwrap();
+    assert!(saved.contains("PID_Z_P = 1050"), "{saved}");
+    // The persisted value is what the next start flies with.
+    let next = sim_config(port, &[format!("groundstation.param_file=\"{}\"", params.display())]);
+    assert_eq!(next.tunables().unwrap().stack.control.z.kp, 1050.0);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn losing_the_ground_station_lands_the_uav_when_so_configured() {
+    let _guard = REAL_TIME.lock().await;
+    let (mut c, port) = listening_client(None).await;
+    let cfg = sim_config(
+        port,
+        &["groundstation.loss_timeout_s=1.5".to_string(), "groundstation.loss_action=\"land\"".to_string()],
+    );
+    let daemon = tokio::spawn(daemon::run(cfg, std::future::pending()));
+    c.wait_vehicle(Duration::from_secs(10)).await.unwrap();
+    assert_eq!(c.command(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0; 7]).await.unwrap(), MavResult::MAV_RESULT_ACCEPTED);
+    wait_state(&mut c, State::Tracking, 30).await;
+    c.heartbeat = false;
+    wait_state(&mut c, State::Landed, 40).await;
+    assert!(c.texts.iter().any(|t| t == "failsafe: ground station lost: approach and land"), "{:?}", c.texts);
+    assert!(c.texts.iter().any(|t| t.starts_with("state: approach")), "{:?}", c.texts);
+    let report = daemon.await.unwrap().unwrap();
+    assert_eq!(report.exit, Exit::Landed);
+}
+
+/// pymavlink, from PyPI, in a virtual environment under `target/` (made on first use;
+/// `IRLAND_PYTHON` names another interpreter that has it).
+fn pymavlink_python() -> std::path::PathBuf {
+    if let Some(p) = std::env::var_os("IRLAND_PYTHON") {
+        return p.into();
+    }
+    let venv = Path::new(ROOT).join("target/pyenv");
+    let python = venv.join("bin/python3");
+    let has =
+        |p: &Path| std::process::Command::new(p).args(["-c", "import pymavlink"]).status().is_ok_and(|s| s.success());
+    if !has(&python) {
+        let ok = std::process::Command::new("python3").args(["-m", "venv"]).arg(&venv).status().unwrap().success();
+        assert!(ok, "python3 -m venv failed (Debian: apt-get install python3-venv)");
+        let req = Path::new(ROOT).join("tests/python/requirements.txt");
+        let ok = std::process::Command::new(venv.join("bin/pip"))
+            .args(["install", "--quiet", "-r"])
+            .arg(req)
+            .status()
+            .unwrap()
+            .success();
+        assert!(ok, "pip could not install pymavlink from PyPI");
+    }
+    python
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn pymavlink_flies_a_signed_mission() {
+    let python = pymavlink_python();
+    let _guard = REAL_TIME.lock().await;
+    let dir = tempfile::tempdir().unwrap();
+    let key_file = dir.path().join("mavlink.key");
+    std::fs::write(&key_file, key_hex("pymavlink bench")).unwrap();
+    let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let client = tokio::process::Command::new(python)
+        .arg(Path::new(ROOT).join("tests/python/gcs_session.py"))
+        .args(["--port", &port.to_string(), "--key-file"])
+        .arg(&key_file)
+        .kill_on_drop(true)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut daemon = tokio::process::Command::new(env!("CARGO_BIN_EXE_irland"))
+        .current_dir(ROOT)
+        .args(["run", "--config", "config/sim.toml", "--set", "mission.auto_takeoff=false"])
+        .args(["--set", "mission.auto_approach_s=-1"])
+        .args(["--set", &format!("groundstation.connect=udpout:127.0.0.1:{port}")])
+        .args(["--set", &format!("groundstation.key_file={}", key_file.display())])
+        .kill_on_drop(true)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let out = tokio::time::timeout(Duration::from_secs(120), client.wait_with_output()).await.unwrap().unwrap();
+    let _ = daemon.start_kill();
+    let _ = daemon.wait().await;
+    let text = String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "pymavlink session failed:\n{text}");
+    assert!(text.contains("motors off"), "{text}");
+}
+
+/// A key file's text for `passphrase`: SHA-256 as hex, the key MAVProxy's
+/// `signing setup PASSPHRASE` uses.
+fn key_hex(passphrase: &str) -> String {
+    use sha2::Digest;
+    sha2::Sha256::digest(passphrase.as_bytes()).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+async fn reconnect(port: u16, key: Option<&SigningKey>) -> GcsClient {
+    let mut c = GcsClient::connect(&format!("udpin:127.0.0.1:{port}"), key).await.unwrap();
+    c.wait_vehicle(Duration::from_secs(5)).await.unwrap();
+    c
+}
