@@ -19,6 +19,9 @@ pub const FORCE_DISARM: f32 = 21196.0;
 const COMMAND_TIMEOUT_S: f64 = 1.0;
 /// The GCS-loss action is re-issued this often while the link stays down.
 const LOSS_ACTION_PERIOD_S: f64 = 1.0;
+/// At most one full parameter list in this time: a flood of list requests must not turn
+/// the vehicle into an amplifier.
+const PARAM_LIST_PERIOD_S: f64 = 1.0;
 /// At most one signature-refusal `STATUSTEXT` in this time.
 const REFUSAL_TEXT_PERIOD_S: f64 = 5.0;
 
@@ -112,6 +115,7 @@ pub struct VehicleLink {
     text_id: u16,
     health: Option<[bool; 3]>,
     last_refusal_text_s: f64,
+    last_param_list_s: f64,
 }
 
 fn name_of(id: &mavlink::types::CharArray<16>) -> String {
@@ -138,6 +142,7 @@ impl VehicleLink {
             text_id: 0,
             health: None,
             last_refusal_text_s: f64::NEG_INFINITY,
+            last_param_list_s: f64::NEG_INFINITY,
         }
     }
 
@@ -251,7 +256,11 @@ impl VehicleLink {
             MavMessage::HEARTBEAT(hb) if hb.mavtype == MavType::MAV_TYPE_GCS && sender.0 != self.cfg.system_id => {
                 self.heard_gcs(now_s, out);
             }
-            MavMessage::PARAM_REQUEST_LIST(r) if self.for_us(r.target_system, r.target_component) => {
+            MavMessage::PARAM_REQUEST_LIST(r)
+                if self.for_us(r.target_system, r.target_component)
+                    && now_s - self.last_param_list_s >= PARAM_LIST_PERIOD_S =>
+            {
+                self.last_param_list_s = now_s;
                 out.messages.extend((0..PARAMS.len()).map(|i| self.param_value(i)));
             }
             MavMessage::PARAM_REQUEST_READ(r) if self.for_us(r.target_system, r.target_component) => {
@@ -765,6 +774,15 @@ mod tests {
         let limited = l.counters().link.rate_limited;
         // 50 in the burst plus 50/s over the 0.1 s the flood lasted.
         assert!((940..=960).contains(&limited), "{limited}");
+        let list = frame(
+            &MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA { target_system: 1, target_component: 191 }),
+            None,
+        );
+        let mut out = Outbox::default();
+        for i in 0..10 {
+            l.on_frame(&list, 5.0 + i as f64 * 0.05, 0, &Snapshot::default(), &mut out);
+        }
+        assert_eq!(out.messages.len(), PARAMS.len(), "one list per second, however often asked");
     }
 
     #[test]
