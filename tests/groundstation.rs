@@ -212,6 +212,81 @@ async fn losing_the_ground_station_lands_the_uav_when_so_configured() {
     assert_eq!(report.exit, Exit::Landed);
 }
 
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_link_works_over_a_serial_radio() {
+    use tokio_serial::SerialPort;
+    let _guard = REAL_TIME.lock().await;
+    // Two pseudo-terminals joined by a relay play the radio pair.
+    let pty = || {
+        let (master, slave) = tokio_serial::SerialStream::pair().unwrap();
+        let name = slave.name().unwrap();
+        drop(slave);
+        (master, name)
+    };
+    let ((mut uav_end, uav_path), (mut gcs_end, gcs_path)) = (pty(), pty());
+    let relay = tokio::spawn(async move {
+        loop {
+            if tokio::io::copy_bidirectional(&mut uav_end, &mut gcs_end).await.is_err() {
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+        }
+    });
+    let mut cfg = sim_config(0, &[]);
+    cfg.groundstation.connect = format!("serial:{uav_path}:57600");
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let daemon = tokio::spawn(daemon::run(cfg, async move {
+        let _ = stop_rx.await;
+    }));
+    let mut c = GcsClient::connect(&format!("serial:{gcs_path}:57600"), None).await.unwrap();
+    c.wait_vehicle(Duration::from_secs(10)).await.unwrap();
+    assert_eq!(c.param_get("MIS_TRACK_X").await.unwrap(), 1.2);
+    assert_eq!(c.command(MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]).await.unwrap(), MavResult::MAV_RESULT_DENIED);
+    assert!(c.texts.iter().any(|t| t == "approach refused: approach starts from tracking only"), "{:?}", c.texts);
+    let _ = stop_tx.send(());
+    assert_eq!(daemon.await.unwrap().unwrap().exit, Exit::Signal);
+    relay.abort();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_gcs_console_reports_sets_and_explains_refusals() {
+    let _guard = REAL_TIME.lock().await;
+    let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let daemon = tokio::spawn(daemon::run(sim_config(port, &[]), async move {
+        let _ = stop_rx.await;
+    }));
+    let gcs = |args: &'static [&'static str]| {
+        let connect = format!("udpin:127.0.0.1:{port}");
+        tokio::task::spawn_blocking(move || {
+            std::process::Command::new(env!("CARGO_BIN_EXE_irland"))
+                .args(["gcs", "--connect", &connect])
+                .args(args)
+                .output()
+                .unwrap()
+        })
+    };
+    let text =
+        |o: &std::process::Output| String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr);
+    let status = gcs(&["status"]).await.unwrap();
+    assert!(status.status.success() && text(&status).contains("state idle, disarmed"), "{}", text(&status));
+    assert!(text(&status).contains("camera ok"), "{}", text(&status));
+    let set = gcs(&["param", "set", "MIS_TRACK_X", "1.5"]).await.unwrap();
+    assert!(set.status.success() && text(&set).contains("MIS_TRACK_X = 1.5"), "{}", text(&set));
+    let bad = gcs(&["param", "set", "MIS_TRACK_X", "9"]).await.unwrap();
+    assert!(!bad.status.success() && text(&bad).contains("outside 0.3..2.5"), "{}", text(&bad));
+    let get = gcs(&["param", "get", "MIS_TRACK_X"]).await.unwrap();
+    assert!(text(&get).contains("MIS_TRACK_X = 1.5"), "{}", text(&get));
+    let approach = gcs(&["approach"]).await.unwrap();
+    assert!(!approach.status.success(), "{}", text(&approach));
+    assert!(
+        text(&approach).contains("DENIED (approach refused: approach starts from tracking only)"),
+        "{}",
+        text(&approach)
+    );
+    let _ = stop_tx.send(());
+    daemon.await.unwrap().unwrap();
+}
+
 /// pymavlink, from PyPI, in a virtual environment under `target/` (made on first use;
 /// `IRLAND_PYTHON` names another interpreter that has it).
 fn pymavlink_python() -> std::path::PathBuf {

@@ -7,7 +7,7 @@ use std::time::Duration;
 use anyhow::Context;
 use mavlink::dialects::common::*;
 
-use crate::groundstation::client::{status_text, GcsClient};
+use crate::groundstation::client::GcsClient;
 use crate::groundstation::signing::SigningKey;
 use crate::groundstation::telemetry::state_of_custom_mode;
 use crate::groundstation::vehicle::FORCE_DISARM;
@@ -155,6 +155,10 @@ async fn watch(c: &mut GcsClient, duration_s: f64) -> anyhow::Result<()> {
             m = c.recv(Duration::from_millis(500)) => m?,
             _ = tokio::signal::ctrl_c() => return Ok(()),
         };
+        // Texts, chunks joined, as they complete.
+        while let Some(text) = c.texts.pop_front() {
+            println!("{text}");
+        }
         match m.map(|m| m.2) {
             Some(MavMessage::HEARTBEAT(hb)) if hb.mavtype != MavType::MAV_TYPE_GCS => {
                 let s = state_name(&hb);
@@ -163,7 +167,6 @@ async fn watch(c: &mut GcsClient, duration_s: f64) -> anyhow::Result<()> {
                     last_state = Some(s);
                 }
             }
-            Some(MavMessage::STATUSTEXT(t)) => println!("[{:?}] {}", t.severity, status_text(&t)),
             Some(MavMessage::LOCAL_POSITION_NED(p)) if last_position.elapsed() >= Duration::from_secs(1) => {
                 last_position = tokio::time::Instant::now();
                 println!(

@@ -45,8 +45,9 @@ pub struct GcsClient {
     pub vehicle: Option<(u8, u8)>,
     /// Send a heartbeat every second while waiting (off: play a ground station that died).
     pub heartbeat: bool,
-    /// The latest `STATUSTEXT`s received, oldest first.
+    /// The latest `STATUSTEXT`s received (chunks joined), oldest first.
     pub texts: VecDeque<String>,
+    chunks: TextChunks,
     next_heartbeat: Instant,
 }
 
@@ -70,6 +71,7 @@ impl GcsClient {
             vehicle: None,
             heartbeat: true,
             texts: VecDeque::new(),
+            chunks: TextChunks::default(),
             next_heartbeat: Instant::now(),
         })
     }
@@ -115,10 +117,12 @@ impl GcsClient {
                         self.vehicle = Some((m.0, m.1));
                     }
                     (MavMessage::STATUSTEXT(t), _) => {
-                        if self.texts.len() == TEXTS_KEPT {
-                            self.texts.pop_front();
+                        if let Some(text) = self.chunks.add(t) {
+                            if self.texts.len() == TEXTS_KEPT {
+                                self.texts.pop_front();
+                            }
+                            self.texts.push_back(text);
                         }
-                        self.texts.push_back(status_text(t));
                     }
                     _ => {}
                 }
@@ -282,4 +286,64 @@ impl GcsClient {
 /// `STATUSTEXT` as a string (one chunk).
 pub fn status_text(t: &STATUSTEXT_DATA) -> String {
     t.text.iter().take_while(|&&b| b != 0).map(|&b| b as char).collect()
+}
+
+/// Joins chunked `STATUSTEXT`s (MAVLink 2: a shared `id`, `chunk_seq` counting up, the
+/// last chunk NUL-terminated).
+#[derive(Debug, Default)]
+pub struct TextChunks {
+    partial: Option<(u16, u8, String)>,
+}
+
+impl TextChunks {
+    /// The whole text once `t` completes one.
+    pub fn add(&mut self, t: &STATUSTEXT_DATA) -> Option<String> {
+        let part = status_text(t);
+        let last = t.text.contains(&0);
+        if t.id == 0 {
+            return Some(part);
+        }
+        let mut text = match self.partial.take() {
+            Some((id, seq, text)) if id == t.id && seq.wrapping_add(1) == t.chunk_seq => text,
+            _ if t.chunk_seq == 0 => String::new(),
+            _ => return None, // a chunk of a text whose start was lost
+        };
+        text.push_str(&part);
+        if last {
+            Some(text)
+        } else {
+            self.partial = Some((t.id, t.chunk_seq, text));
+            None
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::groundstation::telemetry::status_texts;
+
+    #[test]
+    fn chunked_texts_are_joined_and_orphans_dropped() {
+        let long = "state: manual: RC serial switch turned off: pilot has control";
+        let mut j = TextChunks::default();
+        let parts: Vec<_> = status_texts(MavSeverity::MAV_SEVERITY_INFO, long, 9)
+            .into_iter()
+            .map(|m| match m {
+                MavMessage::STATUSTEXT(t) => t,
+                _ => unreachable!(),
+            })
+            .collect();
+        assert_eq!(j.add(&parts[0]), None);
+        assert_eq!(j.add(&parts[1]).as_deref(), Some(long));
+        assert_eq!(j.add(&parts[1]), None, "a second half alone is not a text");
+        let exact = "y".repeat(50);
+        let mut out = None;
+        for m in status_texts(MavSeverity::MAV_SEVERITY_INFO, &exact, 10) {
+            if let MavMessage::STATUSTEXT(t) = m {
+                out = j.add(&t).or(out);
+            }
+        }
+        assert_eq!(out.as_deref(), Some(exact.as_str()));
+    }
 }

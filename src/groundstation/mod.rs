@@ -164,7 +164,7 @@ pub struct LinkHandle {
     /// Requests to apply between two steps.
     pub to_control: mpsc::Receiver<ToControl>,
     from_control: mpsc::Sender<FromControl>,
-    snapshot: watch::Sender<Snapshot>,
+    snapshot: watch::Sender<Option<Snapshot>>,
     stop: Option<oneshot::Sender<()>>,
     join: tokio::task::JoinHandle<Counters>,
     pub local_addr: Option<std::net::SocketAddr>,
@@ -173,7 +173,7 @@ pub struct LinkHandle {
 impl LinkHandle {
     /// The latest state, for the next telemetry tick. Never blocks.
     pub fn publish(&self, snapshot: Snapshot) {
-        self.snapshot.send_replace(snapshot);
+        self.snapshot.send_replace(Some(snapshot));
     }
 
     /// Reports an event; dropped (and logged) if the link task is far behind.
@@ -209,7 +209,7 @@ pub async fn start(cfg: &GroundstationConfig, tunables: Tunables, origin: Instan
     let core = VehicleLink::new(cfg.settings(), tunables, key.map(Verifier::new));
     let (ctl_tx, ctl_rx) = mpsc::channel(16);
     let (from_tx, from_rx) = mpsc::channel(64);
-    let (snap_tx, snap_rx) = watch::channel(Snapshot::default());
+    let (snap_tx, snap_rx) = watch::channel(None);
     let (stop_tx, stop_rx) = oneshot::channel();
     tracing::info!(connect = %cfg.connect, signed = cfg.key_file.is_some(), "ground-station link up");
     let task =
@@ -243,7 +243,7 @@ impl LinkTask {
     async fn serve(
         mut self,
         mut from_control: mpsc::Receiver<FromControl>,
-        snapshot: watch::Receiver<Snapshot>,
+        snapshot: watch::Receiver<Option<Snapshot>>,
         mut stop: oneshot::Receiver<()>,
     ) -> Counters {
         let mut decoder = FrameDecoder::default();
@@ -253,7 +253,8 @@ impl LinkTask {
         loop {
             let mut out = Outbox::default();
             let mut stopping = false;
-            let snap = *snapshot.borrow();
+            let published = *snapshot.borrow();
+            let snap = published.unwrap_or_default();
             tokio::select! {
                 _ = &mut stop => stopping = true,
                 r = self.transport.recv(&mut buf) => {
@@ -269,13 +270,18 @@ impl LinkTask {
                     self.core.receive(&mut decoder, &buf[..n], datagram, self.now_s(), signing_now, &snap, &mut out);
                 }
                 Some(m) = from_control.recv() => self.core.on_control(m, &mut out),
-                _ = ticker.tick() => self.core.tick(self.now_s(), &snap, &mut out),
+                _ = ticker.tick() => {
+                    self.core.tick(self.now_s(), &snap, &mut out);
+                    if let Some(s) = &published {
+                        self.core.watch_health(s, &mut out);
+                    }
+                }
             }
             if stopping {
                 while let Ok(m) = from_control.try_recv() {
                     self.core.on_control(m, &mut out);
                 }
-                out.messages.push(telemetry::heartbeat(&snapshot.borrow()));
+                out.messages.push(telemetry::heartbeat(&snapshot.borrow().unwrap_or_default()));
             }
             self.deliver(out).await;
             if stopping {

@@ -235,7 +235,8 @@ pub fn named_values(s: &Snapshot) -> impl Iterator<Item = MavMessage> + '_ {
 }
 
 /// `STATUSTEXT`s for `text`: one message up to 50 bytes, longer texts in chunks sharing an
-/// id, as MAVLink 2 defines.
+/// id, as MAVLink 2 defines; the last chunk carries a NUL, so a text of a multiple of 50
+/// bytes ends with an empty chunk.
 pub fn status_texts(severity: MavSeverity, text: &str, id: u16) -> Vec<MavMessage> {
     let bytes = text.as_bytes();
     if bytes.len() <= 50 {
@@ -243,6 +244,7 @@ pub fn status_texts(severity: MavSeverity, text: &str, id: u16) -> Vec<MavMessag
     }
     bytes
         .chunks(50)
+        .chain((bytes.len() % 50 == 0).then_some(&[][..]))
         .enumerate()
         .map(|(i, chunk)| {
             let mut buf = [0u8; 50];
@@ -300,6 +302,7 @@ mod tests {
             joined.extend(t.text.iter().copied().take_while(|&b| b != 0));
         }
         assert_eq!(String::from_utf8(joined).unwrap(), long);
+        assert_eq!(status_texts(MavSeverity::MAV_SEVERITY_INFO, &"x".repeat(100), 1).len(), 3, "NUL-terminated");
     }
 
     #[test]

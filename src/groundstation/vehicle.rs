@@ -437,7 +437,6 @@ impl VehicleLink {
             out.messages.push(telemetry::landing_target(snap));
             out.messages.extend(telemetry::named_values(snap));
         }
-        self.watch_health(snap, out);
         self.watch_gcs(now_s, snap, out);
         while let Some(p) = self.pending.iter().find(|p| now_s > p.deadline_s).copied() {
             let refusal = Refusal { command: p.command, reason: "control loop did not answer", retry_later: true };
@@ -445,7 +444,9 @@ impl VehicleLink {
         }
     }
 
-    fn watch_health(&mut self, snap: &Snapshot, out: &mut Outbox) {
+    /// Failsafe texts when a device's health changes; fed only with snapshots the control
+    /// loop published (before its first step nothing is known yet).
+    pub fn watch_health(&mut self, snap: &Snapshot, out: &mut Outbox) {
         let now = [snap.camera_ok, snap.servos_ok, snap.autopilot_ok];
         let Some(before) = self.health.replace(now) else { return };
         let names = ["camera frames", "pan/tilt servos", "autopilot link"];
