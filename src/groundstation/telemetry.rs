@@ -244,7 +244,7 @@ pub fn status_texts(severity: MavSeverity, text: &str, id: u16) -> Vec<MavMessag
     }
     bytes
         .chunks(50)
-        .chain((bytes.len() % 50 == 0).then_some(&[][..]))
+        .chain(bytes.len().is_multiple_of(50).then_some(&[][..]))
         .enumerate()
         .map(|(i, chunk)| {
             let mut buf = [0u8; 50];
