@@ -5,20 +5,14 @@ use irland::groundstation::framing::FrameDecoder;
 use irland::groundstation::params::{GcsLossAction, Tunables};
 use irland::groundstation::signing::{SigningKey, Verifier};
 use irland::groundstation::telemetry::Snapshot;
-use irland::groundstation::vehicle::{LinkSettings, Outbox, VehicleLink};
+use irland::groundstation::vehicle::{Outbox, VehicleLink};
+use irland::groundstation::GroundstationConfig;
 use irland::stack::StackConfig;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
     let Some((&cut, bytes)) = data.split_first() else { return };
-    let settings = LinkSettings {
-        system_id: 1,
-        component_id: 191,
-        heartbeat_hz: 1.0,
-        status_hz: 2.0,
-        telemetry_hz: 10.0,
-        inbound_max_hz: 200.0,
-    };
+    let settings = GroundstationConfig::default();
     let tunables = Tunables { stack: StackConfig::default(), gcs_loss_timeout_s: 5.0, gcs_loss_action: GcsLossAction::Land };
     let key = SigningKey::from_passphrase("fuzz");
     let mut link = VehicleLink::new(settings, tunables, Some(Verifier::new(key)));

@@ -29,7 +29,7 @@ use signing::{Signer, SigningKey, Verifier};
 pub use telemetry::Snapshot;
 use transport::{Address, Received, Transport};
 pub use vehicle::{Counters, FromControl, ToControl};
-use vehicle::{LinkSettings, Outbox, VehicleLink};
+use vehicle::{Outbox, VehicleLink};
 
 /// Config section `[groundstation]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -106,17 +106,6 @@ impl GroundstationConfig {
             return Err(("loss_timeout_s", format!("{} must be within 1–60", self.loss_timeout_s)));
         }
         Ok(())
-    }
-
-    fn settings(&self) -> LinkSettings {
-        LinkSettings {
-            system_id: self.system_id,
-            component_id: self.component_id,
-            heartbeat_hz: self.heartbeat_hz,
-            status_hz: self.status_hz,
-            telemetry_hz: self.telemetry_hz,
-            inbound_max_hz: self.inbound_max_hz,
-        }
     }
 }
 
@@ -206,7 +195,7 @@ pub async fn start(cfg: &GroundstationConfig, tunables: Tunables, origin: Instan
         Transport::open(&address).await.map_err(|source| GcsError::Open { address: cfg.connect.clone(), source })?;
     let local_addr = transport.local_addr();
     let encoder = Encoder::new(cfg.system_id, cfg.component_id, key.as_ref().map(|k| k.signer(cfg.signing_link_id)));
-    let core = VehicleLink::new(cfg.settings(), tunables, key.map(Verifier::new));
+    let core = VehicleLink::new(cfg.clone(), tunables, key.map(Verifier::new));
     let (ctl_tx, ctl_rx) = mpsc::channel(16);
     let (from_tx, from_rx) = mpsc::channel(64);
     let (snap_tx, snap_rx) = watch::channel(None);

@@ -40,29 +40,29 @@ pub struct Param {
     pub set: fn(&mut Tunables, f64),
 }
 
-macro_rules! real {
-    ($name:literal, $min:expr, $max:expr, |$t:ident| $field:expr) => {
+/// A parameter stored in a numeric field: `real!` for any value, `int!` for whole numbers.
+macro_rules! field_param {
+    ($name:literal, $min:expr, $max:expr, $integer:expr, |$t:ident| $field:expr) => {
         Param {
             name: $name,
             min: $min,
             max: $max,
-            integer: false,
+            integer: $integer,
             get: |$t| $field as f64,
             set: |$t, v| $field = v as _,
         }
     };
 }
 
+macro_rules! real {
+    ($name:literal, $min:expr, $max:expr, |$t:ident| $field:expr) => {
+        field_param!($name, $min, $max, false, |$t| $field)
+    };
+}
+
 macro_rules! int {
     ($name:literal, $min:expr, $max:expr, |$t:ident| $field:expr) => {
-        Param {
-            name: $name,
-            min: $min,
-            max: $max,
-            integer: true,
-            get: |$t| $field as f64,
-            set: |$t, v| $field = v as _,
-        }
+        field_param!($name, $min, $max, true, |$t| $field)
     };
 }
 

@@ -10,6 +10,7 @@ use super::framing::{FrameDecoder, RawFrame};
 use super::params::{GcsLossAction, SetError, Tunables, PARAMS};
 use super::signing::{Verdict, Verifier};
 use super::telemetry::{self, LinkCounters, Snapshot};
+use super::GroundstationConfig;
 use crate::mission::{Command, Refusal};
 use crate::stack::StackConfig;
 
@@ -24,18 +25,6 @@ const LOSS_ACTION_PERIOD_S: f64 = 1.0;
 const PARAM_LIST_PERIOD_S: f64 = 1.0;
 /// At most one signature-refusal `STATUSTEXT` in this time.
 const REFUSAL_TEXT_PERIOD_S: f64 = 5.0;
-
-/// How the link behaves; from `[groundstation]`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct LinkSettings {
-    pub system_id: u8,
-    pub component_id: u8,
-    pub heartbeat_hz: f64,
-    pub status_hz: f64,
-    pub telemetry_hz: f64,
-    /// Inbound frames per second accepted on average (bursts up to one second's worth).
-    pub inbound_max_hz: f64,
-}
 
 /// A request to the control loop, applied between two steps.
 #[derive(Debug, Clone, PartialEq)]
@@ -99,7 +88,7 @@ struct TokenBucket {
 }
 
 pub struct VehicleLink {
-    cfg: LinkSettings,
+    cfg: GroundstationConfig,
     tunables: Tunables,
     verifier: Option<Verifier>,
     pending: Vec<Pending>,
@@ -123,7 +112,7 @@ fn name_of(id: &mavlink::types::CharArray<16>) -> String {
 }
 
 impl VehicleLink {
-    pub fn new(cfg: LinkSettings, tunables: Tunables, verifier: Option<Verifier>) -> Self {
+    pub fn new(cfg: GroundstationConfig, tunables: Tunables, verifier: Option<Verifier>) -> Self {
         let burst = cfg.inbound_max_hz;
         VehicleLink {
             cfg,
@@ -522,14 +511,7 @@ mod tests {
     const VEHICLE: (u8, u8) = (1, 191);
 
     fn link(key: Option<&SigningKey>) -> VehicleLink {
-        let settings = LinkSettings {
-            system_id: VEHICLE.0,
-            component_id: VEHICLE.1,
-            heartbeat_hz: 1.0,
-            status_hz: 2.0,
-            telemetry_hz: 10.0,
-            inbound_max_hz: 50.0,
-        };
+        let settings = GroundstationConfig { inbound_max_hz: 50.0, ..Default::default() };
         let tunables =
             Tunables { stack: StackConfig::default(), gcs_loss_timeout_s: 2.0, gcs_loss_action: GcsLossAction::Land };
         VehicleLink::new(settings, tunables, key.cloned().map(Verifier::new))
