@@ -139,6 +139,26 @@ fn bad_configs_name_file_key_and_line() {
 }
 
 #[test]
+fn bad_ground_station_settings_stop_the_start_with_the_reason() {
+    let e = check_config_fails("[groundstation]\nconnect = \"tcp:1.2.3.4:5760\"\n");
+    assert!(e.contains("groundstation.connect") && e.contains("unknown transport 'tcp'"), "{e}");
+    let dir = tempfile::tempdir().unwrap();
+    let params = dir.path().join("params.toml");
+    std::fs::write(&params, "PID_XY_P = 300\n").unwrap();
+    let e = check_config_fails(&format!("[groundstation]\nparam_file = \"{}\"\n", params.display()));
+    assert!(e.contains("groundstation.param_file") && e.contains("PID_XY_P = 300 is outside 0..30"), "{e}");
+    let key = dir.path().join("absent.key");
+    let out = irland()
+        .args(["run", "--config", "config/sim.toml"])
+        .args(["--set", "groundstation.connect=udpout:127.0.0.1:14550"])
+        .args(["--set", &format!("groundstation.key_file={}", key.display())])
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && e.contains("cannot read the signing key file"), "{e}");
+}
+
+#[test]
 fn a_missing_device_stops_the_start_before_any_device_opens() {
     let dir = tempfile::tempdir().unwrap();
     let chan = dir.path().join("pwmchip0/pwm0");
