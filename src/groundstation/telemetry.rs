@@ -122,6 +122,22 @@ pub fn heartbeat(s: &Snapshot) -> MavMessage {
     })
 }
 
+/// What the vehicle speaks: MAVLink 2, parameter values as C-cast floats; the version of this build in
+/// the `flight_sw_version` layout (major, minor, patch, 255 = release).
+pub fn autopilot_version() -> MavMessage {
+    let part = |s: &str| s.parse::<u32>().unwrap_or(0) & 0xFF;
+    let version = part(env!("CARGO_PKG_VERSION_MAJOR")) << 24
+        | part(env!("CARGO_PKG_VERSION_MINOR")) << 16
+        | part(env!("CARGO_PKG_VERSION_PATCH")) << 8
+        | 0xFF;
+    MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
+        capabilities: MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST,
+        flight_sw_version: version,
+        ..Default::default()
+    })
+}
+
 /// Link counters reported in `SYS_STATUS`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct LinkCounters {

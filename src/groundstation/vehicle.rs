@@ -14,6 +14,8 @@ use super::GroundstationConfig;
 use crate::mission::{Command, Refusal};
 use crate::stack::StackConfig;
 
+/// `AUTOPILOT_VERSION`'s message id, as `MAV_CMD_REQUEST_MESSAGE` names it.
+const AUTOPILOT_VERSION_ID: f32 = 148.0;
 /// ArduPilot's magic number in `COMMAND_LONG.param2` that forces a disarm in flight.
 pub const FORCE_DISARM: f32 = 21196.0;
 /// A command the control loop has not answered in this time is reported as rejected.
@@ -211,8 +213,7 @@ impl VehicleLink {
             self.counters.link.malformed += 1;
             return;
         };
-        let protected =
-            matches!(msg, MavMessage::COMMAND_LONG(_) | MavMessage::PARAM_SET(_) | MavMessage::COMMAND_INT(_));
+        let protected = changes_something(&msg);
         let verdict = match self.verifier.as_mut() {
             Some(v) => v.check(frame, signing_now),
             None => Verdict::Valid,
@@ -355,6 +356,12 @@ impl VehicleLink {
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
                 return deny(MavResult::MAV_RESULT_DENIED, "arming is part of take-off: MAV_CMD_NAV_TAKEOFF", self, out)
             }
+            // What QGroundControl asks first, to learn what the vehicle speaks.
+            MavCmd::MAV_CMD_REQUEST_MESSAGE if c.param1 == AUTOPILOT_VERSION_ID => {
+                out.messages.push(ack(c.command, MavResult::MAV_RESULT_ACCEPTED, sender));
+                out.messages.push(telemetry::autopilot_version());
+                return;
+            }
             _ => {
                 out.messages.push(ack(c.command, MavResult::MAV_RESULT_UNSUPPORTED, sender));
                 return;
@@ -483,6 +490,16 @@ fn next_due(due_s: f64, now_s: f64, period_s: f64) -> f64 {
         now_s + period_s
     } else {
         due_s + period_s
+    }
+}
+
+/// Messages that need a signature once a key is set: everything that can move the UAV or
+/// change it. Requests for information stay open like the telemetry.
+fn changes_something(msg: &MavMessage) -> bool {
+    match msg {
+        MavMessage::COMMAND_LONG(c) => c.command != MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        MavMessage::COMMAND_INT(_) | MavMessage::PARAM_SET(_) => true,
+        _ => false,
     }
 }
 
@@ -630,6 +647,11 @@ mod tests {
             assert_eq!(acks(&out), [result], "{cmd:?}");
             assert!(sent_command(&out).is_none());
         }
+        let mut out = Outbox::default();
+        l.on_frame(&frame(&command(MavCmd::MAV_CMD_REQUEST_MESSAGE, 148.0, 0.0), None), 0.25, 0, &airborne(), &mut out);
+        assert_eq!(acks(&out), [MavResult::MAV_RESULT_ACCEPTED]);
+        assert!(out.messages.iter().any(|m| matches!(m, MavMessage::AUTOPILOT_VERSION(v)
+            if v.capabilities.contains(MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2))));
         // Addressed to another vehicle: not ours to answer.
         let mut other = command(MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0, 0.0);
         if let MavMessage::COMMAND_LONG(c) = &mut other {
@@ -687,6 +709,9 @@ mod tests {
         l.on_frame(&frame(&set, None), 10.1, now, &snap, &mut out);
         assert!(out.to_control.is_empty() && !out.params_changed);
         assert!(matches!(&out.messages[0], MavMessage::PARAM_VALUE(p) if p.param_value == 9.0), "echoes the old value");
+        let mut out = Outbox::default();
+        l.on_frame(&frame(&command(MavCmd::MAV_CMD_REQUEST_MESSAGE, 148.0, 0.0), None), 10.15, now, &snap, &mut out);
+        assert_eq!(acks(&out), [MavResult::MAV_RESULT_ACCEPTED], "asking what the vehicle is stays open");
         // Reading stays open.
         let read = MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA { target_system: 1, target_component: 0 });
         let mut out = Outbox::default();
