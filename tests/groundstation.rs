@@ -50,6 +50,17 @@ async fn wait_state(c: &mut GcsClient, state: State, timeout_s: u64) {
     assert!(got.is_some(), "never reached {state}; texts {:?}", c.texts);
 }
 
+/// Waits for the vehicle's heartbeat and for its first position: the control loop runs
+/// and sees the pattern, so a take-off can be accepted.
+async fn wait_ready(c: &mut GcsClient) {
+    c.wait_vehicle(Duration::from_secs(10)).await.unwrap();
+    let seen = c
+        .wait_for(Duration::from_secs(10), |(_, _, m)| matches!(m, MavMessage::LOCAL_POSITION_NED(_)).then_some(()))
+        .await
+        .unwrap();
+    assert!(seen.is_some(), "no position from the vehicle");
+}
+
 async fn sys_status(c: &mut GcsClient) -> SYS_STATUS_DATA {
     c.wait_for(Duration::from_secs(2), |(_, _, m)| match m {
         MavMessage::SYS_STATUS(s) => Some(s.clone()),
@@ -72,9 +83,17 @@ async fn an_operator_tunes_and_flies_the_mission_from_the_ground_station() {
     }));
 
     let hb = c.wait_vehicle(Duration::from_secs(10)).await.unwrap();
+    wait_ready(&mut c).await;
     assert_eq!((hb.mavtype, state_of_custom_mode(hb.custom_mode)), (MavType::MAV_TYPE_QUADROTOR, Some(State::Idle)));
     assert!(!hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED));
-    let health = sys_status(&mut c).await.onboard_control_sensors_health;
+    // Healthy once the control loop runs (before that the vehicle reports itself booting).
+    let mut health = MavSysStatusSensor::empty();
+    for _ in 0..5 {
+        health = sys_status(&mut c).await.onboard_control_sensors_health;
+        if health.contains(MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_VISION_POSITION) {
+            break;
+        }
+    }
     assert!(health.contains(MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_VISION_POSITION), "{health:?}");
 
     let table = c.param_list().await.unwrap();
@@ -142,7 +161,7 @@ async fn a_signed_link_obeys_only_its_key_and_counts_the_rest() {
     let daemon = tokio::spawn(daemon::run(cfg, async move {
         let _ = stop_rx.await;
     }));
-    c.wait_vehicle(Duration::from_secs(10)).await.unwrap();
+    wait_ready(&mut c).await;
     let zeros = [0.0; 7];
     assert_eq!(c.command(MavCmd::MAV_CMD_NAV_TAKEOFF, zeros).await.unwrap(), MavResult::MAV_RESULT_DENIED);
     assert_eq!(c.param_set("PID_Z_P", 1000.0).await.unwrap(), 1100.0, "unsigned set refused");
@@ -201,7 +220,7 @@ async fn losing_the_ground_station_lands_the_uav_when_so_configured() {
         &["groundstation.loss_timeout_s=1.5".to_string(), "groundstation.loss_action=\"land\"".to_string()],
     );
     let daemon = tokio::spawn(daemon::run(cfg, std::future::pending()));
-    c.wait_vehicle(Duration::from_secs(10)).await.unwrap();
+    wait_ready(&mut c).await;
     assert_eq!(c.command(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0; 7]).await.unwrap(), MavResult::MAV_RESULT_ACCEPTED);
     wait_state(&mut c, State::Tracking, 30).await;
     c.heartbeat = false;
@@ -238,7 +257,7 @@ async fn the_link_works_over_a_serial_radio() {
         let _ = stop_rx.await;
     }));
     let mut c = GcsClient::connect(&format!("serial:{gcs_path}:57600"), None).await.unwrap();
-    c.wait_vehicle(Duration::from_secs(10)).await.unwrap();
+    wait_ready(&mut c).await;
     assert_eq!(c.param_get("MIS_TRACK_X").await.unwrap(), 1.2);
     assert_eq!(c.command(MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]).await.unwrap(), MavResult::MAV_RESULT_DENIED);
     assert!(c.texts.iter().any(|t| t == "approach refused: approach starts from tracking only"), "{:?}", c.texts);
@@ -255,6 +274,17 @@ async fn the_gcs_console_reports_sets_and_explains_refusals() {
     let daemon = tokio::spawn(daemon::run(sim_config(port, &[]), async move {
         let _ = stop_rx.await;
     }));
+    // Wait until the control loop runs, then hand the port to the console.
+    let mut probe = GcsClient::connect(&format!("udpin:127.0.0.1:{port}"), None).await.unwrap();
+    let ready = probe
+        .wait_for(Duration::from_secs(10), |(_, _, m)| match m {
+            MavMessage::HEARTBEAT(hb) if hb.system_status != MavState::MAV_STATE_BOOT => Some(()),
+            _ => None,
+        })
+        .await
+        .unwrap();
+    assert!(ready.is_some(), "the vehicle never left boot");
+    drop(probe);
     let gcs = |args: &'static [&'static str]| {
         let connect = format!("udpin:127.0.0.1:{port}");
         tokio::task::spawn_blocking(move || {

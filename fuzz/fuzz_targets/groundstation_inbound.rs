@@ -22,7 +22,7 @@ fuzz_target!(|data: &[u8]| {
     for (i, chunk) in bytes.chunks(size).enumerate() {
         let t = i as f64 * 0.01;
         link.receive(&mut decoder, chunk, cut % 2 == 0, t, 1 << 40, &Snapshot::default(), &mut out);
-        link.tick(t, &Snapshot::default(), &mut out);
+        link.tick(t, (t > 0.5).then_some(&Snapshot::default()), &mut out);
     }
     // Nothing unsigned may reach the control loop.
     assert!(out.to_control.is_empty());

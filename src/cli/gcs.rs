@@ -106,7 +106,8 @@ async fn console(args: &GcsArgs) -> anyhow::Result<()> {
 async fn status(c: &mut GcsClient, hb: &HEARTBEAT_DATA) -> anyhow::Result<()> {
     let armed = hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
     let (sys, comp) = c.vehicle.unwrap_or_default();
-    println!("vehicle {sys}/{comp}: state {}, {}", state_name(hb), if armed { "armed" } else { "disarmed" });
+    let booting = if hb.system_status == MavState::MAV_STATE_BOOT { " (booting)" } else { "" };
+    println!("vehicle {sys}/{comp}: state {}, {}{booting}", state_name(hb), if armed { "armed" } else { "disarmed" });
     let st = c
         .wait_for(Duration::from_secs(2), |(_, _, m)| match m {
             MavMessage::SYS_STATUS(s) => Some(s.clone()),

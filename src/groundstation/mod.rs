@@ -259,18 +259,13 @@ impl LinkTask {
                     self.core.receive(&mut decoder, &buf[..n], datagram, self.now_s(), signing_now, &snap, &mut out);
                 }
                 Some(m) = from_control.recv() => self.core.on_control(m, &mut out),
-                _ = ticker.tick() => {
-                    self.core.tick(self.now_s(), &snap, &mut out);
-                    if let Some(s) = &published {
-                        self.core.watch_health(s, &mut out);
-                    }
-                }
+                _ = ticker.tick() => self.core.tick(self.now_s(), published.as_ref(), &mut out),
             }
             if stopping {
                 while let Ok(m) = from_control.try_recv() {
                     self.core.on_control(m, &mut out);
                 }
-                out.messages.push(telemetry::heartbeat(&snapshot.borrow().unwrap_or_default()));
+                out.messages.push(telemetry::heartbeat(&snapshot.borrow().unwrap_or_default(), false));
             }
             self.deliver(out).await;
             if stopping {

@@ -93,7 +93,8 @@ pub fn pattern_to_ned(v: Vector3<f64>) -> Vector3<f64> {
     Vector3::new(v.x, -v.y, -v.z)
 }
 
-pub fn heartbeat(s: &Snapshot) -> MavMessage {
+/// `booting`: the control loop has not run yet.
+pub fn heartbeat(s: &Snapshot, booting: bool) -> MavMessage {
     let mut mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
     if s.flying {
         mode |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
@@ -108,6 +109,7 @@ pub fn heartbeat(s: &Snapshot) -> MavMessage {
         _ => {}
     }
     let system_status = match s.state {
+        _ if booting => MavState::MAV_STATE_BOOT,
         State::Lost => MavState::MAV_STATE_CRITICAL,
         st if st.airborne() || s.flying => MavState::MAV_STATE_ACTIVE,
         _ => MavState::MAV_STATE_STANDBY,

@@ -416,11 +416,14 @@ impl VehicleLink {
     }
 
     /// Periodic work at `now_s`: telemetry on its schedule, health and GCS-loss watch,
-    /// command timeouts.
-    pub fn tick(&mut self, now_s: f64, snap: &Snapshot, out: &mut Outbox) {
+    /// command timeouts. `snap` is `None` until the control loop has published its first
+    /// state: the vehicle reports itself booting, with no healthy sensor.
+    pub fn tick(&mut self, now_s: f64, published: Option<&Snapshot>, out: &mut Outbox) {
+        let booting = Snapshot::default();
+        let snap = published.unwrap_or(&booting);
         if now_s >= self.next_heartbeat_s {
             self.next_heartbeat_s = next_due(self.next_heartbeat_s, now_s, 1.0 / self.cfg.heartbeat_hz);
-            out.messages.push(telemetry::heartbeat(snap));
+            out.messages.push(telemetry::heartbeat(snap, published.is_none()));
         }
         if now_s >= self.next_status_s {
             self.next_status_s = next_due(self.next_status_s, now_s, 1.0 / self.cfg.status_hz);
@@ -433,6 +436,9 @@ impl VehicleLink {
             out.messages.push(telemetry::landing_target(snap));
             out.messages.extend(telemetry::named_values(snap));
         }
+        if let Some(s) = published {
+            self.watch_health(s, out);
+        }
         self.watch_gcs(now_s, snap, out);
         while let Some(p) = self.pending.iter().find(|p| now_s > p.deadline_s).copied() {
             let refusal = Refusal { command: p.command, reason: "control loop did not answer", retry_later: true };
@@ -440,9 +446,8 @@ impl VehicleLink {
         }
     }
 
-    /// Failsafe texts when a device's health changes; fed only with snapshots the control
-    /// loop published (before its first step nothing is known yet).
-    pub fn watch_health(&mut self, snap: &Snapshot, out: &mut Outbox) {
+    /// Failsafe texts when a device's health changes.
+    fn watch_health(&mut self, snap: &Snapshot, out: &mut Outbox) {
         let now = [snap.camera_ok, snap.servos_ok, snap.autopilot_ok];
         let Some(before) = self.health.replace(now) else { return };
         let names = ["camera frames", "pan/tilt servos", "autopilot link"];
@@ -674,10 +679,10 @@ mod tests {
             &mut out,
         );
         let mut out = Outbox::default();
-        l.tick(0.5, &Snapshot::default(), &mut out);
+        l.tick(0.5, Some(&Snapshot::default()), &mut out);
         assert!(acks(&out).is_empty());
         let mut out = Outbox::default();
-        l.tick(1.1, &Snapshot::default(), &mut out);
+        l.tick(1.1, Some(&Snapshot::default()), &mut out);
         assert_eq!(acks(&out), [MavResult::MAV_RESULT_TEMPORARILY_REJECTED]);
         assert!(texts(&out).iter().any(|t| t.contains("did not answer")));
     }
@@ -751,20 +756,20 @@ mod tests {
         let gcs_heartbeat =
             MavMessage::HEARTBEAT(HEARTBEAT_DATA { mavtype: MavType::MAV_TYPE_GCS, ..Default::default() });
         let mut out = Outbox::default();
-        l.tick(0.0, &airborne(), &mut out);
-        l.tick(10.0, &airborne(), &mut out);
+        l.tick(0.0, Some(&airborne()), &mut out);
+        l.tick(10.0, Some(&airborne()), &mut out);
         assert!(sent_command(&out).is_none(), "no ground station yet: nothing to lose");
         l.on_frame(&frame(&gcs_heartbeat, None), 10.0, 0, &airborne(), &mut out);
         let mut out = Outbox::default();
-        l.tick(11.5, &airborne(), &mut out);
+        l.tick(11.5, Some(&airborne()), &mut out);
         assert!(texts(&out).iter().all(|t| !t.contains("lost")));
-        l.tick(12.5, &airborne(), &mut out);
+        l.tick(12.5, Some(&airborne()), &mut out);
         assert!(texts(&out).iter().any(|t| t == "failsafe: ground station lost: approach and land"));
         assert_eq!(sent_command(&out).map(|c| c.1), Some(Command::Approach));
         let mut out = Outbox::default();
-        l.tick(12.9, &airborne(), &mut out);
+        l.tick(12.9, Some(&airborne()), &mut out);
         assert!(sent_command(&out).is_none(), "re-issued once a second, not every tick");
-        l.tick(13.6, &airborne(), &mut out);
+        l.tick(13.6, Some(&airborne()), &mut out);
         assert!(sent_command(&out).is_some());
         let mut out = Outbox::default();
         l.on_frame(&frame(&gcs_heartbeat, None), 14.0, 0, &airborne(), &mut out);
@@ -794,6 +799,24 @@ mod tests {
     }
 
     #[test]
+    fn until_the_control_loop_runs_the_vehicle_reports_itself_booting() {
+        let mut l = link(None);
+        let mut out = Outbox::default();
+        l.tick(0.0, None, &mut out);
+        l.tick(1.0, Some(&Snapshot::default()), &mut out);
+        let status: Vec<MavState> = out
+            .messages
+            .iter()
+            .filter_map(|m| match m {
+                MavMessage::HEARTBEAT(h) => Some(h.system_status),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(status, [MavState::MAV_STATE_BOOT, MavState::MAV_STATE_STANDBY]);
+        assert!(texts(&out).is_empty(), "no failsafe text for devices that were never up");
+    }
+
+    #[test]
     fn telemetry_follows_its_schedule() {
         let mut l = link(None);
         let snap = Snapshot {
@@ -804,7 +827,7 @@ mod tests {
         let mut count = std::collections::HashMap::new();
         for i in 0..500 {
             let mut out = Outbox::default();
-            l.tick(i as f64 * 0.02, &snap, &mut out);
+            l.tick(i as f64 * 0.02, Some(&snap), &mut out);
             for m in &out.messages {
                 *count.entry(mavlink::Message::message_name(m)).or_insert(0) += 1;
             }
@@ -839,7 +862,7 @@ mod tests {
                 let mut out = Outbox::default();
                 for (i, c) in chunks.iter().enumerate() {
                     l.receive(&mut d, c, datagrams, i as f64 * 0.01, 1 << 40, &airborne(), &mut out);
-                    l.tick(i as f64 * 0.01, &airborne(), &mut out);
+                    l.tick(i as f64 * 0.01, Some(&airborne()), &mut out);
                 }
                 prop_assert!(out.to_control.is_empty());
                 let input: usize = chunks.iter().map(Vec::len).sum();

@@ -133,6 +133,8 @@ def main():
     s.wait("refusal text", lambda m: m.get_type() == "STATUSTEXT" and "refused" in m.text, 2)
     print("PID_XY_P set to 7.5 and read back; 99 refused")
 
+    # Our signed replies still arrive: pymavlink checks their signatures now.
+    s.wait("position (the pattern in view)", lambda m: m.get_type() == "LOCAL_POSITION_NED", 10)
     result = s.command(mavutil.mavlink.MAV_CMD_NAV_TAKEOFF)
     expect(result == mavutil.mavlink.MAV_RESULT_ACCEPTED, f"signed take-off gave {result}")
     s.wait("tracking", lambda m: s.states[-1] == "tracking", 40)
