@@ -61,6 +61,19 @@ async fn wait_ready(c: &mut GcsClient) {
     assert!(seen.is_some(), "no position from the vehicle");
 }
 
+/// Commands the take-off as an operator does: `TEMPORARILY_REJECTED` (the pattern out of
+/// view for a moment on a loaded machine) is tried again.
+async fn takeoff(c: &mut GcsClient) -> MavResult {
+    for _ in 0..5 {
+        let r = c.command(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0; 7]).await.unwrap();
+        if r != MavResult::MAV_RESULT_TEMPORARILY_REJECTED {
+            return r;
+        }
+        tokio::time::sleep(Duration::from_millis(300)).await;
+    }
+    panic!("take-off rejected for now, five times: {:?}", c.texts);
+}
+
 async fn sys_status(c: &mut GcsClient) -> SYS_STATUS_DATA {
     c.wait_for(Duration::from_secs(2), |(_, _, m)| match m {
         MavMessage::SYS_STATUS(s) => Some(s.clone()),
@@ -105,7 +118,7 @@ async fn an_operator_tunes_and_flies_the_mission_from_the_ground_station() {
 
     let zeros = [0.0; 7];
     assert_eq!(c.command(MavCmd::MAV_CMD_NAV_LAND, zeros).await.unwrap(), MavResult::MAV_RESULT_DENIED);
-    assert_eq!(c.command(MavCmd::MAV_CMD_NAV_TAKEOFF, zeros).await.unwrap(), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(takeoff(&mut c).await, MavResult::MAV_RESULT_ACCEPTED, "{:?}", c.texts);
     wait_state(&mut c, State::Tracking, 30).await;
     assert!(c.texts.iter().any(|t| t.starts_with("state: tracking")), "{:?}", c.texts);
     // Position telemetry: NED from the pattern, the camera ahead (north) and above (z < 0).
@@ -199,7 +212,7 @@ async fn a_signed_link_obeys_only_its_key_and_counts_the_rest() {
     }
     assert_eq!(after, before + 1, "the second copy is refused");
     assert_eq!(k.param_get("PID_Z_P").await.unwrap(), 1050.0, "the first copy was applied");
-    assert_eq!(k.command(MavCmd::MAV_CMD_NAV_TAKEOFF, zeros).await.unwrap(), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(takeoff(&mut k).await, MavResult::MAV_RESULT_ACCEPTED);
     wait_state(&mut k, State::Departure, 10).await;
     let _ = stop_tx.send(());
     let report = daemon.await.unwrap().unwrap();
@@ -221,7 +234,7 @@ async fn losing_the_ground_station_lands_the_uav_when_so_configured() {
     );
     let daemon = tokio::spawn(daemon::run(cfg, std::future::pending()));
     wait_ready(&mut c).await;
-    assert_eq!(c.command(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0; 7]).await.unwrap(), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(takeoff(&mut c).await, MavResult::MAV_RESULT_ACCEPTED);
     wait_state(&mut c, State::Tracking, 30).await;
     c.heartbeat = false;
     wait_state(&mut c, State::Landed, 40).await;

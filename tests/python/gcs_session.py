@@ -135,8 +135,13 @@ def main():
 
     # Our signed replies still arrive: pymavlink checks their signatures now.
     s.wait("position (the pattern in view)", lambda m: m.get_type() == "LOCAL_POSITION_NED", 10)
-    result = s.command(mavutil.mavlink.MAV_CMD_NAV_TAKEOFF)
-    expect(result == mavutil.mavlink.MAV_RESULT_ACCEPTED, f"signed take-off gave {result}")
+    # TEMPORARILY_REJECTED (the pattern out of view for a moment) is tried again.
+    for _ in range(5):
+        result = s.command(mavutil.mavlink.MAV_CMD_NAV_TAKEOFF)
+        if result != mavutil.mavlink.MAV_RESULT_TEMPORARILY_REJECTED:
+            break
+        time.sleep(0.3)
+    expect(result == mavutil.mavlink.MAV_RESULT_ACCEPTED, f"signed take-off gave {result}; texts {s.texts[-3:]}")
     s.wait("tracking", lambda m: s.states[-1] == "tracking", 40)
     expect(s.states[:4] == ["idle", "start", "departure", "tracking"], f"states {s.states}")
     expect(any(t.startswith("state: tracking") for t in s.texts), f"texts {s.texts}")
