@@ -17,6 +17,7 @@ use crate::config::Config;
 use crate::groundstation::{self, FromControl, Snapshot, ToControl};
 use crate::mission::{Command, State};
 use crate::record::frames::RawFrame;
+use crate::record::writer::RecorderThread;
 use crate::record::{FlightRecord, Recorder};
 use crate::stack::{FlightStack, FrameInput, VehicleInput};
 use status::Status;
@@ -103,13 +104,13 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Res
     let mut last_watchdog = Instant::now();
 
     let mut recorder = match &cfg.record.dir {
-        Some(d) => Some(Recorder::create(d, cfg.record.max_total_mb * 1024 * 1024)?),
+        Some(d) => {
+            let r = Recorder::create(d, cfg.record.max_total_mb * 1024 * 1024)?;
+            tracing::info!(dir = %r.dir().display(), "recording");
+            Some(RecorderThread::spawn(r, Duration::from_millis(cfg.record.flush_interval_ms))?)
+        }
         None => None,
     };
-    if let Some(r) = &recorder {
-        tracing::info!(dir = %r.dir().display(), "recording");
-    }
-    let mut last_flush = Instant::now();
     let mut stack = FlightStack::new(tunables.stack);
     let mut commands: std::collections::VecDeque<(u64, Command)> = Default::default();
     let mut health = Health::default();
@@ -252,13 +253,7 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Res
                     .or(param_note)
                     .unwrap_or_default(),
             };
-            if let Err(e) = r.append(&rec) {
-                tracing::error!(error = %e, "flight recorder: write failed; recording stops");
-                recorder = None;
-            } else if last_flush.elapsed() >= Duration::from_millis(cfg.record.flush_interval_ms) {
-                let _ = r.flush();
-                last_flush = Instant::now();
-            }
+            r.record(rec);
         }
         // The service watchdog is fed only by a healthy loop: frames arriving, link up.
         if let Some(period) = watchdog {
@@ -297,8 +292,8 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Res
     dev.autopilot.stop().await;
     dev.servos.stop();
     dev.camera.stop();
-    if let Some(r) = recorder.as_mut() {
-        let _ = r.flush();
+    if let Some(r) = recorder.take() {
+        r.finish();
     }
     let touchdown_m = dev.sim.as_ref().and_then(|s| {
         let w = s.world.lock().unwrap_or_else(|p| p.into_inner());

@@ -8,6 +8,7 @@
 
 pub mod frames;
 pub mod plot;
+pub mod writer;
 
 use std::fs::{self, File};
 use std::io::{BufWriter, Write};
