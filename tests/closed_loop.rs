@@ -47,7 +47,7 @@ fn a_camera_stall_in_tracking_is_coasted_held_and_recovered() {
     let r = run_flight(&s, &StackConfig::default(), 3, FlightOptions::default());
     let lost = r.transitions.iter().find(|t| t.2 == State::Lost).expect("pattern lost during the stall");
     assert!(lost.0 > 9.3 && lost.0 < 9.6, "coasted {:.2} s first", lost.0 - 9.0);
-    assert!(r.transitions.iter().any(|t| t.1 == State::Lost && t.3 == "pattern reacquired"));
+    assert!(r.transitions.iter().any(|t| t.1 == State::Lost && t.3 == "pattern reacquired"), "{:?}", r.transitions);
     assert!(r.success, "{:?}", r.failure);
 }
 

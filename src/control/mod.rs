@@ -193,11 +193,11 @@ impl FlightController {
     /// One control step; returns the stick command before the safety clamp.
     pub fn step(&mut self, inp: &ControlInput) -> CtrlInput {
         match inp.flight {
-            Flight::Position { setpoint, velocity, thrust_scale } => match (inp.motion, inp.yaw_rad) {
-                (Some(m), Some(yaw)) => self.position(&m, yaw, (setpoint, velocity, thrust_scale), inp),
-                _ => self.level(0.0),
+            Flight::Position { setpoint, velocity, acceleration, thrust_scale } => match (inp.motion, inp.yaw_rad) {
+                (Some(m), Some(yaw)) => self.position(&m, yaw, (setpoint, velocity, acceleration, thrust_scale), inp),
+                _ => self.level(0.0, inp.carrier_turn_rate_rps),
             },
-            Flight::Level { thrust_offset } => self.level(thrust_offset),
+            Flight::Level { thrust_offset } => self.level(thrust_offset, inp.carrier_turn_rate_rps),
             Flight::Off | Flight::StartMotors | Flight::StopMotors | Flight::Release => {
                 self.reset();
                 CtrlInput::default()
@@ -205,24 +205,32 @@ impl FlightController {
         }
     }
 
-    fn level(&self, thrust_offset: f64) -> CtrlInput {
-        self.sticks(0.0, 0.0, 0.0, self.hover.value() + thrust_offset)
+    /// Level on the hover thrust, turning with the carrier (its estimated turn rate; zero
+    /// without feed-forward) so that the pattern stays where the camera looks.
+    fn level(&self, thrust_offset: f64, carrier_turn_rate_rps: f64) -> CtrlInput {
+        self.sticks(0.0, 0.0, carrier_turn_rate_rps.to_degrees(), self.hover.value() + thrust_offset)
     }
 
     fn position(
         &mut self,
         m: &MotionState,
         yaw: f64,
-        (sp, sp_vel, thrust_scale): (Vector3<f64>, Vector3<f64>, f64),
+        (sp, sp_vel, sp_accel, thrust_scale): (Vector3<f64>, Vector3<f64>, Vector3<f64>, f64),
         inp: &ControlInput,
     ) -> CtrlInput {
         let (now, adapt, turn_rate_rps) = (inp.now_s, inp.adapt_hover, inp.carrier_turn_rate_rps);
         let e = sp - m.position_m;
         let ff = self.cfg.feed_forward;
         let rate = |i: usize| ff.then_some(sp_vel[i] - m.velocity_mps[i]);
+        // A moving setpoint is followed with a lag the integral must not learn as a bias:
+        // it would push the UAV past the goal when the setpoint stops.
+        let moving = sp_vel.x.hypot(sp_vel.y) > 1e-6;
+        self.pid_x.hold_integral = moving;
+        self.pid_y.hold_integral = moving;
         let mut a = Vector3::new(self.pid_x.step(e.x, rate(0), now), self.pid_y.step(e.y, rate(1), now), 0.0);
         if ff {
-            // The UAV must supply what the turning, moving carrier takes away.
+            // The setpoint's own acceleration, and what the turning, moving carrier takes away.
+            a += Vector3::new(sp_accel.x, sp_accel.y, 0.0);
             a -= m.carrier_accel_mps2 + frame_acceleration(turn_rate_rps, &m.position_m, &m.velocity_mps);
         }
         // Pattern-frame acceleration → body forward/right → tilt angles.
@@ -274,6 +282,7 @@ mod tests {
             flight: Flight::Position {
                 setpoint: Vector3::new(1.2, 0.0, 0.2),
                 velocity: Vector3::zeros(),
+                acceleration: Vector3::zeros(),
                 thrust_scale: 1.0,
             },
         };
@@ -295,6 +304,7 @@ mod tests {
             flight: Flight::Position {
                 setpoint: Vector3::new(1.2, 0.0, 0.2),
                 velocity: Vector3::zeros(),
+                acceleration: Vector3::zeros(),
                 thrust_scale: 1.0,
             },
         };
@@ -302,6 +312,23 @@ mod tests {
         // y = −0.2 is on the UAV's left (R at +y is on its right): roll right.
         assert!(out.roll > 0, "{out:?}");
         assert!(out.thrust as f64 > c.hover_thrust(), "{out:?}");
+    }
+
+    #[test]
+    fn holding_level_turns_with_the_carrier() {
+        let mut c = FlightController::new(ControlConfig::default());
+        let inp = ControlInput {
+            now_s: 0.0,
+            motion: None,
+            yaw_rad: None,
+            carrier_turn_rate_rps: 10f64.to_radians(),
+            adapt_hover: false,
+            flight: Flight::Level { thrust_offset: 0.0 },
+        };
+        let out = c.step(&inp);
+        assert_eq!((out.pitch, out.roll), (0, 0));
+        // 10°/s at 1000/120 stick units per °/s.
+        assert_eq!(out.yaw, 83, "{out:?}");
     }
 
     #[test]

@@ -46,11 +46,13 @@ pub struct Pid {
     prev: Option<(f64, f64, f64)>, // (t, error, error rate)
     dd_filtered: f64,
     output: f64,
+    /// The integral is held (neither grows nor decays) while set.
+    pub hold_integral: bool,
 }
 
 impl Pid {
     pub fn new(gains: PidGains) -> Self {
-        Pid { gains, integral: 0.0, prev: None, dd_filtered: 0.0, output: 0.0 }
+        Pid { gains, integral: 0.0, prev: None, dd_filtered: 0.0, output: 0.0, hold_integral: false }
     }
 
     pub fn reset(&mut self) {
@@ -94,7 +96,7 @@ impl Pid {
             // Conditional integration: stop integrating into a saturated output.
             let trial = unclamped_pd + g.ki * (self.integral + error * dt);
             let saturating = trial.abs() > g.out_limit && trial.signum() == error.signum();
-            if !saturating && g.ki > 0.0 {
+            if !saturating && !self.hold_integral && g.ki > 0.0 {
                 self.integral = (self.integral + error * dt).clamp(-g.i_limit / g.ki, g.i_limit / g.ki);
             }
         }

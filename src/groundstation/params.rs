@@ -111,6 +111,7 @@ pub static PARAMS: &[Param] = &[
     real!("MIS_APPR_ALT", 0.0, 0.5, |t| t.stack.mission.approach_height_m),
     real!("MIS_APPR_DELAY", -1.0, 600.0, |t| t.stack.mission.auto_approach_s),
     real!("MIS_RAMP_SPD", 0.05, 1.0, |t| t.stack.mission.ramp_speed_mps),
+    real!("MIS_RAMP_ACC", 0.05, 3.0, |t| t.stack.mission.ramp_accel_mps2),
     real!("MIS_LAND_SPD", 0.05, 0.6, |t| t.stack.mission.landing_descent_mps),
     real!("FS_LOST_COAST", 0.05, 2.0, |t| t.stack.mission.lost_coast_s),
     Param {

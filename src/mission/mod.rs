@@ -134,6 +134,8 @@ pub struct MissionConfig {
     pub camera_height_above_skids_m: f64,
     /// Setpoint ramp speed for departure and approach.
     pub ramp_speed_mps: f64,
+    /// The ramp speeds up and slows down at this rate.
+    pub ramp_accel_mps2: f64,
     /// Descent speed of the landing setpoint.
     pub landing_descent_mps: f64,
     /// A goal counts as reached within this distance.
@@ -165,6 +167,7 @@ impl Default for MissionConfig {
             pattern_height_above_deck_m: 0.10,
             camera_height_above_skids_m: 0.08,
             ramp_speed_mps: 0.35,
+            ramp_accel_mps2: 0.4,
             landing_descent_mps: 0.25,
             reached_tolerance_m: 0.08,
             blind_landing_below_m: 0.10,
@@ -207,6 +210,7 @@ impl MissionConfig {
             ("tracking_x_m", self.tracking_x_m),
             ("takeoff_height_m", self.takeoff_height_m),
             ("ramp_speed_mps", self.ramp_speed_mps),
+            ("ramp_accel_mps2", self.ramp_accel_mps2),
             ("landing_descent_mps", self.landing_descent_mps),
             ("reached_tolerance_m", self.reached_tolerance_m),
             ("lost_coast_s", self.lost_coast_s),
@@ -235,9 +239,9 @@ pub enum Flight {
     StartMotors,
     /// Run the motor stop gesture.
     StopMotors,
-    /// Position control on the setpoint moving at `velocity`; thrust scaled by
-    /// `thrust_scale` (1 = normal).
-    Position { setpoint: Vector3<f64>, velocity: Vector3<f64>, thrust_scale: f64 },
+    /// Position control on the setpoint moving at `velocity` and speeding up at
+    /// `acceleration` (fed forward); thrust scaled by `thrust_scale` (1 = normal).
+    Position { setpoint: Vector3<f64>, velocity: Vector3<f64>, acceleration: Vector3<f64>, thrust_scale: f64 },
     /// No position information: level attitude, hover thrust plus `thrust_offset`.
     Level { thrust_offset: f64 },
     /// Hand control back to the RC pilot and keep out of the way.
@@ -343,15 +347,16 @@ impl Mission {
     }
 
     /// The ramp's setpoint and velocity at `now_s`, or `goal` at rest without a ramp.
-    fn ramp_step(&mut self, now_s: f64, goal: Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    fn ramp_step(&mut self, now_s: f64, goal: Vector3<f64>) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
         match self.ramp.as_mut() {
-            Some(r) => (r.step(now_s), r.velocity()),
-            None => (goal, Vector3::zeros()),
+            Some(r) => (r.step(now_s), r.velocity(), r.acceleration()),
+            None => (goal, Vector3::zeros(), Vector3::zeros()),
         }
     }
 
     fn start_ramp(&mut self, from: Vector3<f64>, to: Vector3<f64>) {
-        self.ramp = Some(crate::control::ramp::SetpointRamp::new(from, to, self.cfg.ramp_speed_mps));
+        self.ramp =
+            Some(crate::control::ramp::SetpointRamp::new(from, to, self.cfg.ramp_speed_mps, self.cfg.ramp_accel_mps2));
     }
 
     /// True once `pos` has stayed within tolerance of `goal` for `dwell_s`.
@@ -524,7 +529,7 @@ impl Mission {
                     if self.ramp.is_none() {
                         self.start_ramp(self.hold, lift);
                     }
-                    let (sp, vel) = self.ramp_step(now, lift);
+                    let (sp, vel, acc) = self.ramp_step(now, lift);
                     // Depart once the climb is nearly done, so that the UAV leaves the deck's
                     // ground effect upwards before it moves sideways.
                     let lifted = seen.is_some_and(|p| cfg.skid_height_m(p.z) > 0.8 * cfg.takeoff_height_m);
@@ -537,31 +542,31 @@ impl Mission {
                         transition = self.go(State::Idle, now, "no lift-off: stopping motors");
                         return MissionOutput { state: self.state, flight: Flight::StopMotors, transition, refused };
                     }
-                    Flight::Position { setpoint: sp, velocity: vel, thrust_scale: 1.0 }
+                    Flight::Position { setpoint: sp, velocity: vel, acceleration: acc, thrust_scale: 1.0 }
                 }
             }
             State::Departure => {
-                let (sp, vel) = self.ramp_step(now, cfg.tracking_position());
+                let (sp, vel, acc) = self.ramp_step(now, cfg.tracking_position());
                 if self.ramp.as_ref().is_some_and(|r| r.reached())
                     && self.settled(seen, cfg.tracking_position(), 0.5, now)
                 {
                     transition = self.go(State::Tracking, now, "tracking position reached");
                 }
                 self.hold = sp;
-                Flight::Position { setpoint: sp, velocity: vel, thrust_scale: 1.0 }
+                Flight::Position { setpoint: sp, velocity: vel, acceleration: acc, thrust_scale: 1.0 }
             }
             State::Tracking => {
-                let (sp, vel) = self.ramp_step(now, cfg.tracking_position());
+                let (sp, vel, acc) = self.ramp_step(now, cfg.tracking_position());
                 self.hold = sp;
                 let auto = cfg.auto_approach_s >= 0.0 && !self.approach_held;
                 if auto && now - self.entered_s >= cfg.auto_approach_s && transition.is_none() {
                     transition = self.begin_approach(inp, "automatic approach");
                 }
-                Flight::Position { setpoint: sp, velocity: vel, thrust_scale: 1.0 }
+                Flight::Position { setpoint: sp, velocity: vel, acceleration: acc, thrust_scale: 1.0 }
             }
             State::Approach => {
                 let w = cfg.approach_waypoint();
-                let (sp, vel) = self.ramp_step(now, w);
+                let (sp, vel, acc) = self.ramp_step(now, w);
                 self.hold = sp;
                 if self.ramp.as_ref().is_some_and(|r| r.reached()) && self.settled(seen, w, 0.3, now) {
                     self.landing_z = w.z;
@@ -569,7 +574,7 @@ impl Mission {
                     self.cut_started_s = None;
                     transition = self.go(State::Landing, now, "waypoint W reached");
                 }
-                Flight::Position { setpoint: sp, velocity: vel, thrust_scale: 1.0 }
+                Flight::Position { setpoint: sp, velocity: vel, acceleration: acc, thrust_scale: 1.0 }
             }
             State::Landing => {
                 let pad = cfg.landing_position();
@@ -592,6 +597,7 @@ impl Mission {
                 Flight::Position {
                     setpoint: Vector3::new(pad.x, pad.y, self.landing_z),
                     velocity: vel,
+                    acceleration: Vector3::zeros(),
                     thrust_scale: self.thrust_scale,
                 }
             }
@@ -612,7 +618,12 @@ impl Mission {
                 }
                 _ => self.begin_tracking(inp, "pattern reacquired"),
             };
-            return Flight::Position { setpoint: p, velocity: Vector3::zeros(), thrust_scale: 1.0 };
+            return Flight::Position {
+                setpoint: p,
+                velocity: Vector3::zeros(),
+                acceleration: Vector3::zeros(),
+                thrust_scale: 1.0,
+            };
         }
         let lost_for = now - self.lost_since_s;
         if lost_for > cfg.lost_motors_off_s {
