@@ -45,26 +45,25 @@ impl SetpointRamp {
         self.current
     }
 
-    /// Velocity of the setpoint now (zero once the goal is reached).
-    pub fn velocity(&self) -> Vector3<f64> {
+    /// `magnitude` along the path towards the goal (zero once the goal is reached).
+    fn along_path(&self, magnitude: f64) -> Vector3<f64> {
         let to_goal = self.goal - self.current;
         let left_m = to_goal.norm();
         if left_m < 1e-9 {
             Vector3::zeros()
         } else {
-            to_goal / left_m * self.v_mps
+            to_goal / left_m * magnitude
         }
+    }
+
+    /// Velocity of the setpoint now (zero once the goal is reached).
+    pub fn velocity(&self) -> Vector3<f64> {
+        self.along_path(self.v_mps)
     }
 
     /// Acceleration of the setpoint over the last step (zero when cruising or at rest).
     pub fn acceleration(&self) -> Vector3<f64> {
-        let to_goal = self.goal - self.current;
-        let left_m = to_goal.norm();
-        if left_m < 1e-9 {
-            Vector3::zeros()
-        } else {
-            to_goal / left_m * self.a_mps2
-        }
+        self.along_path(self.a_mps2)
     }
 
     pub fn reached(&self) -> bool {
