@@ -3,7 +3,6 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use irland::estimate::geometry::CameraModel;
-use irland::estimate::identify::Spot;
 use irland::estimate::{Estimator, EstimatorConfig, Method, Observation};
 use irland::sim::synthetic::{draw, OPERATING_HALF_ANGLE_DEG};
 use rand::SeedableRng;
@@ -15,7 +14,7 @@ fn frames() -> Vec<Observation> {
     while out.len() < 1000 {
         if let Some(c) = draw(&cam, OPERATING_HALF_ANGLE_DEG, &mut rng) {
             let slots = c.frame(0.5, &mut rng);
-            out.push(Observation { spots: slots.map(|s| s.map(Spot::from)), ..Observation::default() });
+            out.push(Observation::from_slots(slots));
         }
     }
     out

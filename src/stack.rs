@@ -11,7 +11,6 @@ use serde::{Deserialize, Serialize};
 use crate::control::pan_tilt::{PanTiltConfig, PanTiltController};
 use crate::control::safety::{CommandClamp, SafetyConfig};
 use crate::control::{ControlConfig, ControlInput, FlightController};
-use crate::estimate::identify::Spot;
 use crate::estimate::motion::{frame_acceleration, MotionFilter, MotionFilterConfig, MotionState, TurnRateFilter};
 use crate::estimate::{Estimate, EstimateError, Estimator, EstimatorConfig, Observation};
 use crate::mission::{Command, Flight, Mission, MissionConfig, MissionInput, Refusal, State, Transition};
@@ -157,10 +156,10 @@ impl FlightStack {
         now_s: f64,
     ) -> StackOutput {
         let obs = Observation {
-            spots: frame.slots.map(|s| s.map(Spot::from)),
             pan_rad: frame.pan_rad,
             tilt_rad: frame.tilt_rad,
             attitude_rad: frame.attitude_rad,
+            ..Observation::from_slots(frame.slots)
         };
         let estimate = self.estimator.estimate(&obs);
         let mut accel = self.own_accel(frame.attitude_rad);

@@ -2,7 +2,6 @@
 //! Run with `--nocapture` to see the numbers.
 
 use irland::estimate::geometry::{camera_down_vector, CameraModel, Led};
-use irland::estimate::identify::Spot;
 use irland::estimate::p3p::PoseCandidate;
 use irland::estimate::refine::{fisher_information, refine, Problem};
 use irland::estimate::{Estimator, EstimatorConfig, Method, Observation};
@@ -23,10 +22,6 @@ fn cases(seed: u64) -> Vec<Case> {
         }
     }
     out
-}
-
-fn observation(slots: [Option<irland_hal::camera::Blob>; 4]) -> Observation {
-    Observation { spots: slots.map(|s| s.map(Spot::from)), ..Observation::default() }
 }
 
 fn percentile(v: &mut [f64], p: f64) -> f64 {
@@ -89,7 +84,7 @@ fn run_refined(sigma_px: f64, seed: u64) -> Run {
         let cov = fim.cholesky().unwrap().inverse();
         let bound = cov[(0, 0)] + cov[(1, 1)] + cov[(2, 2)];
         oracle_errs.push((oracle(c, &slots, sigma_norm) - c.centre_m).norm() / d * 100.0);
-        match est.estimate(&observation(slots)) {
+        match est.estimate(&Observation::from_slots(slots)) {
             Ok(e) => {
                 let err = (e.position_m - c.centre_m).norm();
                 errs.push(err / d * 100.0);
@@ -139,7 +134,7 @@ fn paper_method_is_within_five_percent_median() {
     let mut errs = Vec::new();
     let mut rejected = 0;
     for c in &cases {
-        match est.estimate(&observation(c.frame(0.5, &mut rng))) {
+        match est.estimate(&Observation::from_slots(c.frame(0.5, &mut rng))) {
             Ok(e) => errs.push((e.position_m - c.centre_m).norm() / c.centre_m.norm() * 100.0),
             Err(_) => rejected += 1,
         }
@@ -159,7 +154,7 @@ fn reflections_are_flagged() {
     use rand::RngExt;
     for c in &cases {
         let clean = c.frame(0.5, &mut rng);
-        if est.estimate(&observation(clean)).is_err() {
+        if est.estimate(&Observation::from_slots(clean)).is_err() {
             clean_rejected += 1;
         }
         // One blob replaced by a reflection far (> 40 px) from every LED image.
@@ -172,7 +167,7 @@ fn reflections_are_flagged() {
             }
         };
         slots[victim] = Some(irland_hal::camera::Blob { u_px: spot.x as u16, v_px: spot.y as u16, size: 3 });
-        match est.estimate(&observation(slots)) {
+        match est.estimate(&Observation::from_slots(slots)) {
             Err(_) => flagged += 1,
             Ok(e) if (e.position_m - c.centre_m).norm() > 0.2 * c.centre_m.norm() => bad_valid += 1,
             Ok(_) => {}
@@ -206,7 +201,7 @@ fn three_blobs_with_the_imu_prior_are_rejected_or_within_ten_percent() {
         let down = c.camera_from_pattern * Vector3::new(0.0, 0.0, -1.0);
         let (pitch, roll) = down_to_roll_pitch(&down);
         let noise = 1f64.to_radians();
-        let mut obs = observation(slots);
+        let mut obs = Observation::from_slots(slots);
         obs.attitude_rad = Some((roll + rng.random_range(-noise..noise), pitch + rng.random_range(-noise..noise)));
         if let Ok(e) = est.estimate(&obs) {
             accepted += 1;
@@ -215,7 +210,7 @@ fn three_blobs_with_the_imu_prior_are_rejected_or_within_ten_percent() {
             }
         }
         // Without the prior three blobs are always rejected.
-        assert!(est.estimate(&observation(slots)).is_err());
+        assert!(est.estimate(&Observation::from_slots(slots)).is_err());
     }
     println!("three blobs + IMU prior: accepted {accepted}/{CASES}, of those {beyond} beyond 10 % error");
     assert!(beyond as f64 <= 0.01 * accepted.max(1) as f64, "{beyond} of {accepted}");

@@ -106,7 +106,7 @@ fn the_per_frame_path_does_not_allocate() {
     while frames.len() < 200 {
         if let Some(c) = draw(&cam, OPERATING_HALF_ANGLE_DEG, &mut rng) {
             let slots = c.frame(0.5, &mut rng);
-            let mut o = Observation { spots: slots.map(|s| s.map(Spot::from)), ..Observation::default() };
+            let mut o = Observation::from_slots(slots);
             if frames.len() % 2 == 1 {
                 o.spots[0] = None; // three spots
                 o.attitude_rad = Some((0.01, 0.02));

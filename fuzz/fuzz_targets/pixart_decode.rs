@@ -1,7 +1,6 @@
 //! PixArt extended-mode decoding of arbitrary bytes, and the estimator on whatever comes
 //! out: no panic, no non-finite valid pose.
 #![no_main]
-use irland::estimate::identify::Spot;
 use irland::estimate::{Estimator, EstimatorConfig, Method, Observation};
 use irland_hal::camera::pixart::decode_extended;
 use libfuzzer_sys::fuzz_target;
@@ -15,9 +14,8 @@ fuzz_target!(|data: [u8; 13]| {
     }
     let method = if data[12] & 1 == 0 { Method::Refined } else { Method::Paper };
     let obs = Observation {
-        spots: slots.map(|s| s.map(Spot::from)),
         attitude_rad: (data[12] & 2 != 0).then_some((0.05, -0.1)),
-        ..Observation::default()
+        ..Observation::from_slots(slots)
     };
     if let Ok(e) = Estimator::new(EstimatorConfig { method, ..EstimatorConfig::default() }).estimate(&obs) {
         assert!(e.position_m.iter().all(|v| v.is_finite()));

@@ -80,6 +80,13 @@ pub struct Observation {
     pub attitude_rad: Option<(f64, f64)>,
 }
 
+impl Observation {
+    /// The sensor's four slots as spots, with nothing else known.
+    pub fn from_slots(slots: [Option<irland_hal::camera::Blob>; 4]) -> Self {
+        Observation { spots: slots.map(|s| s.map(Spot::from)), ..Observation::default() }
+    }
+}
+
 /// A pose estimate.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Estimate {

@@ -4,7 +4,6 @@
 
 use irland_hal::camera::Blob;
 
-use crate::estimate::identify::Spot;
 use crate::estimate::Observation;
 
 pub const HEADER: &str = "t_s,x1,y1,s1,x2,y2,s2,x3,y3,s3,x4,y4,s4,pan_rad,tilt_rad,roll_rad,pitch_rad";
@@ -22,10 +21,10 @@ pub struct RawFrame {
 impl RawFrame {
     pub fn observation(&self) -> Observation {
         Observation {
-            spots: self.slots.map(|s| s.map(Spot::from)),
             pan_rad: self.pan_rad,
             tilt_rad: self.tilt_rad,
             attitude_rad: self.attitude_rad,
+            ..Observation::from_slots(self.slots)
         }
     }
 

@@ -3,7 +3,7 @@
 //! as normalised image points of L, R, T, F.
 
 use irland::estimate::geometry::{CameraModel, Led};
-use irland::estimate::identify::{collect, identify, Spot};
+use irland::estimate::identify::{collect, identify};
 use irland::estimate::Observation;
 use irland::sim::synthetic::{draw, OPERATING_HALF_ANGLE_DEG};
 use nalgebra::{Vector2, Vector3};
@@ -27,10 +27,7 @@ pub fn frames(n: usize) -> Vec<Frame> {
     while out.len() < n {
         let Some(c) = draw(&cam, OPERATING_HALF_ANGLE_DEG, &mut rng) else { continue };
         let slots = c.frame(0.5, &mut rng);
-        let observation = Observation {
-            spots: slots.map(|s| s.map(Spot::from)),
-            ..Observation::default()
-        };
+        let observation = Observation::from_slots(slots);
         let Ok(id) = identify(&collect(&observation.spots).0) else { continue };
         let image = [id.l, id.r, id.t, id.f].map(|p| cam.normalize(p.x, p.y));
         out.push(Frame { observation, image, truth: c.centre_m });
