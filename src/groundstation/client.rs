@@ -54,10 +54,6 @@ pub struct GcsClient {
 /// `STATUSTEXT`s kept in [`GcsClient::texts`].
 const TEXTS_KEPT: usize = 32;
 
-fn param_name(id: &mavlink::types::CharArray<16>) -> String {
-    id.iter().take_while(|&&b| b != 0).map(|&b| b as char).collect()
-}
-
 impl GcsClient {
     pub async fn connect(address: &str, key: Option<&SigningKey>) -> Result<Self, ClientError> {
         let address: Address = address.parse().map_err(ClientError::Address)?;
@@ -143,7 +139,8 @@ impl GcsClient {
             }
             for f in frames {
                 if let Some(m) = f.message() {
-                    self.inbox.push_back((f.system_id().min(255) as u8, f.component_id(), m));
+                    let (system, component) = f.sender();
+                    self.inbox.push_back((system, component, m));
                 }
             }
         }
@@ -217,7 +214,7 @@ impl GcsClient {
 
     async fn param_answer(&mut self, name: &str) -> Result<Option<f32>, ClientError> {
         self.wait_for(Duration::from_secs(1), |(_, _, m)| match m {
-            MavMessage::PARAM_VALUE(p) if param_name(&p.param_id) == name => Some(p.param_value),
+            MavMessage::PARAM_VALUE(p) if p.param_id.to_str() == Ok(name) => Some(p.param_value),
             _ => None,
         })
         .await
@@ -270,7 +267,7 @@ impl GcsClient {
             let Some(p) = got else { break };
             table.resize(p.param_count as usize, None);
             if let Some(slot) = table.get_mut(p.param_index as usize) {
-                *slot = Some((param_name(&p.param_id), p.param_value));
+                *slot = Some((p.param_id.to_str().unwrap_or_default().to_string(), p.param_value));
             }
             if !table.is_empty() && table.iter().all(Option::is_some) {
                 break;
@@ -283,34 +280,40 @@ impl GcsClient {
     }
 }
 
+/// A `STATUSTEXT` chunk's bytes, up to the NUL.
+fn text_bytes(t: &STATUSTEXT_DATA) -> &[u8] {
+    let end = t.text.iter().position(|&b| b == 0).unwrap_or(t.text.len());
+    &t.text[..end]
+}
+
 /// `STATUSTEXT` as a string (one chunk).
 pub fn status_text(t: &STATUSTEXT_DATA) -> String {
-    t.text.iter().take_while(|&&b| b != 0).map(|&b| b as char).collect()
+    String::from_utf8_lossy(text_bytes(t)).into_owned()
 }
 
 /// Joins chunked `STATUSTEXT`s (MAVLink 2: a shared `id`, `chunk_seq` counting up, the
 /// last chunk NUL-terminated).
 #[derive(Debug, Default)]
 pub struct TextChunks {
-    partial: Option<(u16, u8, String)>,
+    /// (id, last chunk_seq, bytes so far): a character may straddle two chunks.
+    partial: Option<(u16, u8, Vec<u8>)>,
 }
 
 impl TextChunks {
     /// The whole text once `t` completes one.
     pub fn add(&mut self, t: &STATUSTEXT_DATA) -> Option<String> {
-        let part = status_text(t);
-        let last = t.text.contains(&0);
         if t.id == 0 {
-            return Some(part);
+            return Some(status_text(t));
         }
         let mut text = match self.partial.take() {
             Some((id, seq, text)) if id == t.id && seq.wrapping_add(1) == t.chunk_seq => text,
-            _ if t.chunk_seq == 0 => String::new(),
+            _ if t.chunk_seq == 0 => Vec::new(),
             _ => return None, // a chunk of a text whose start was lost
         };
-        text.push_str(&part);
-        if last {
-            Some(text)
+        let part = text_bytes(t);
+        text.extend_from_slice(part);
+        if part.len() < t.text.len() {
+            Some(String::from_utf8_lossy(&text).into_owned())
         } else {
             self.partial = Some((t.id, t.chunk_seq, text));
             None
@@ -345,5 +348,14 @@ mod tests {
             }
         }
         assert_eq!(out.as_deref(), Some(exact.as_str()));
+        // A two-byte character split between two chunks comes back whole.
+        let split = format!("{}°C", "x".repeat(49));
+        let mut whole = None;
+        for m in status_texts(MavSeverity::MAV_SEVERITY_INFO, &split, 11) {
+            if let MavMessage::STATUSTEXT(t) = m {
+                whole = j.add(&t).or(whole);
+            }
+        }
+        assert_eq!(whole.as_deref(), Some(split.as_str()));
     }
 }

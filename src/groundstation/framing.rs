@@ -40,6 +40,12 @@ impl RawFrame {
         }
     }
 
+    /// (system, component) of the sender; MAVLink 2's 32-bit system ids clipped to 8 bits,
+    /// as the common dialect addresses systems.
+    pub fn sender(&self) -> (u8, u8) {
+        (self.system_id().min(255) as u8, self.component_id())
+    }
+
     pub fn component_id(&self) -> u8 {
         match self {
             RawFrame::V1(r) => r.component_id(),

@@ -286,13 +286,14 @@ impl LinkTask {
                 self.core.on_control(FromControl::CommandResult { id, refusal: Some(refusal) }, &mut out);
             }
         }
-        if out.params_changed {
-            if let Some(path) = &self.param_file {
-                if let Err(e) = self.core.tunables().save(path) {
-                    tracing::error!(path = %path.display(), error = %e, "cannot persist parameters");
-                    let text = format!("parameters not saved: {e}");
-                    self.core.text(MavSeverity::MAV_SEVERITY_ERROR, &text, &mut out);
-                }
+        if let (true, Some(path)) = (out.params_changed, self.param_file.clone()) {
+            // File I/O off the runtime's workers; the link waits, the control loop does not.
+            let tunables = *self.core.tunables();
+            let saved = tokio::task::spawn_blocking(move || tunables.save(&path).map_err(|e| (path, e))).await;
+            if let Ok(Err((path, e))) = saved {
+                tracing::error!(path = %path.display(), error = %e, "cannot persist parameters");
+                let text = format!("parameters not saved: {e}");
+                self.core.text(MavSeverity::MAV_SEVERITY_ERROR, &text, &mut out);
             }
         }
         for m in &out.messages {

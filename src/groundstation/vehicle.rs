@@ -107,10 +107,8 @@ pub struct VehicleLink {
     health: Option<[bool; 3]>,
     last_refusal_text_s: f64,
     last_param_list_s: f64,
-}
-
-fn name_of(id: &mavlink::types::CharArray<16>) -> String {
-    id.iter().take_while(|&&b| b != 0).map(|&b| b as char).collect()
+    /// Reused between receives.
+    frames: Vec<RawFrame>,
 }
 
 impl VehicleLink {
@@ -134,6 +132,7 @@ impl VehicleLink {
             health: None,
             last_refusal_text_s: f64::NEG_INFINITY,
             last_param_list_s: f64::NEG_INFINITY,
+            frames: Vec::new(),
         }
     }
 
@@ -159,15 +158,16 @@ impl VehicleLink {
         out: &mut Outbox,
     ) {
         let bad_before = decoder.stats().bad_frames;
-        let mut frames = Vec::new();
+        let mut frames = std::mem::take(&mut self.frames);
         decoder.push(bytes, &mut frames);
         if datagram {
             decoder.end_of_datagram(&mut frames);
         }
         self.counters.link.malformed += decoder.stats().bad_frames - bad_before;
-        for f in &frames {
-            self.on_frame(f, now_s, signing_now, snap, out);
+        for f in frames.drain(..) {
+            self.on_frame(&f, now_s, signing_now, snap, out);
         }
+        self.frames = frames;
     }
 
     pub fn text(&mut self, severity: MavSeverity, text: &str, out: &mut Outbox) {
@@ -237,11 +237,11 @@ impl VehicleLink {
         if let Some(why) = refusal {
             if protected {
                 self.counters.link.signature_rejected += 1;
-                self.refuse_unauthenticated(&msg, frame, why, now_s, out);
+                self.refuse_unauthenticated(&msg, frame.sender(), why, now_s, out);
             }
             return;
         }
-        let sender = (frame.system_id().min(255) as u8, frame.component_id());
+        let sender = frame.sender();
         match msg {
             MavMessage::HEARTBEAT(hb) if hb.mavtype == MavType::MAV_TYPE_GCS && sender.0 != self.cfg.system_id => {
                 self.heard_gcs(now_s, out);
@@ -257,14 +257,14 @@ impl VehicleLink {
                 let index = if r.param_index >= 0 {
                     Some(r.param_index as usize).filter(|&i| i < PARAMS.len())
                 } else {
-                    super::params::index_of(&name_of(&r.param_id))
+                    super::params::index_of(r.param_id.to_str().unwrap_or_default())
                 };
                 if let Some(i) = index {
                     out.messages.push(self.param_value(i));
                 }
             }
             MavMessage::PARAM_SET(p) if self.for_us(p.target_system, p.target_component) => {
-                self.param_set(&name_of(&p.param_id), p.param_value as f64, out);
+                self.param_set(p.param_id.to_str().unwrap_or_default(), p.param_value as f64, out);
             }
             MavMessage::COMMAND_LONG(c) if self.for_us(c.target_system, c.target_component) => {
                 self.command(&c, sender, now_s, snap, out);
@@ -276,14 +276,13 @@ impl VehicleLink {
         }
     }
 
-    fn refuse_unauthenticated(&mut self, msg: &MavMessage, frame: &RawFrame, why: &str, now_s: f64, out: &mut Outbox) {
-        let sender = (frame.system_id().min(255) as u8, frame.component_id());
+    fn refuse_unauthenticated(&mut self, msg: &MavMessage, sender: (u8, u8), why: &str, now_s: f64, out: &mut Outbox) {
         match msg {
             MavMessage::COMMAND_LONG(c) if self.for_us(c.target_system, c.target_component) => {
                 out.messages.push(ack(c.command, MavResult::MAV_RESULT_DENIED, sender));
             }
             MavMessage::PARAM_SET(p) if self.for_us(p.target_system, p.target_component) => {
-                if let Some(i) = super::params::index_of(&name_of(&p.param_id)) {
+                if let Some(i) = super::params::index_of(p.param_id.to_str().unwrap_or_default()) {
                     out.messages.push(self.param_value(i));
                 }
             }
