@@ -98,7 +98,8 @@ async fn console(args: &GcsArgs) -> anyhow::Result<()> {
         println!("{cmd:?}: accepted");
         Ok(())
     } else {
-        let why = c.texts.iter().rev().find(|t| t.contains("refused") || t.contains("needs")).cloned();
+        // Texts were cleared before the command: the latest one is the vehicle's reason.
+        let why = c.texts.back().cloned();
         anyhow::bail!("{cmd:?}: {result:?}{}", why.map(|w| format!(" ({w})")).unwrap_or_default())
     }
 }
@@ -193,7 +194,7 @@ async fn param(c: &mut GcsClient, action: &ParamAction) -> anyhow::Result<()> {
             let echoed = c.param_set(name, *value).await?;
             if echoed != *value {
                 let _ = c.recv(Duration::from_millis(200)).await?;
-                let why = c.texts.iter().rev().find(|t| t.contains("refused")).cloned().unwrap_or_default();
+                let why = c.texts.back().cloned().unwrap_or_else(|| "refused (a signed link needs --key)".into());
                 anyhow::bail!("{name} stays {echoed}: {why}");
             }
             println!("{name} = {echoed}");
