@@ -1,18 +1,18 @@
 //! One simulated flight with its transitions, deck contacts and a trace every 0.2 s:
 //! `cargo run --release --example one_flight -- rotate-cw 7` (scenario, seed).
 
+use irland::config::Config;
 use irland::sim::flight::{run_flight, FlightOptions};
 use irland::sim::scenario::Scenario;
-use irland::stack::StackConfig;
 
 fn main() -> anyhow::Result<()> {
     let mut args = std::env::args().skip(1);
     let scenario = Scenario::load(&args.next().unwrap_or_else(|| "circle-cw".into()))?;
     let seed: u64 = args.next().map(|s| s.parse()).transpose()?.unwrap_or(1);
-    let r = run_flight(&scenario, &StackConfig::default(), seed, FlightOptions { record: true, ..Default::default() });
+    let r = run_flight(&scenario, &Config::default(), seed, FlightOptions { record: true, ..Default::default() });
     println!("success {} failure {:?}, {:.1} s simulated", r.success, r.failure, r.sim_time_s);
-    for (t, from, to, why) in &r.transitions {
-        println!("{t:7.3} s  {from} → {to}: {why}");
+    for t in &r.transitions {
+        println!("{:7.3} s  {} → {}: {}", t.at_s, t.from, t.to, t.reason);
     }
     for c in &r.contacts {
         println!(

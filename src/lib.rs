@@ -3,12 +3,14 @@
 //!
 //! Stages of the data flow, one module each: [`estimate`] (spots → pose, relative
 //! motion), [`mission`] (the flight state machine), [`control`] (PIDs, hover thrust,
-//! pan/tilt, safety clamp), [`stack`] (the per-frame flight stack shared by the daemon and
-//! the simulator), [`sim`] (the simulated world).
+//! pan/tilt, safety clamp), [`stack`] (the per-frame flight stack), [`control_loop`] (the
+//! loop around it that the daemon, the simulator, replay and the tests all drive), [`sim`]
+//! (the simulated world).
 
 pub mod cli;
 pub mod config;
 pub mod control;
+pub mod control_loop;
 pub mod daemon;
 pub mod estimate;
 pub mod groundstation;

@@ -101,12 +101,13 @@ fn the_recorder_survives_kill_dash_nine() {
     assert!(!status.success());
     let run = std::fs::read_dir(dir.path()).unwrap().next().unwrap().unwrap().path();
     let flight = std::fs::read_to_string(run.join("flight.csv")).unwrap();
-    let rows: Vec<&str> = flight.lines().skip(1).collect();
+    let rows = flight.lines().count() - 1;
     // ≥ 2.5 s of flight at 250 Hz minus at most 100 ms unflushed.
-    assert!(rows.len() > 500, "{} rows", rows.len());
-    let columns = irland::record::FLIGHT_HEADER.split(',').count();
-    let complete = rows.iter().filter(|r| r.split(',').count() == columns).count();
-    assert!(complete + 1 >= rows.len(), "only the last line may be torn");
+    assert!(rows > 500, "{rows} rows");
+    let mut reader = csv::Reader::from_reader(flight.as_bytes());
+    let parsed: Vec<Result<irland::record::FlightRecord, _>> = reader.deserialize().collect();
+    let complete = parsed.iter().filter(|r| r.is_ok()).count();
+    assert!(complete + 1 >= rows, "only the last line may be torn: {complete} of {rows} parse");
     let frames = std::fs::read_to_string(run.join("frames.csv")).unwrap();
     let lines: Vec<&str> = frames.lines().skip(1).collect();
     let parsed = lines.iter().filter(|l| irland::record::frames::parse_line(l).is_ok()).count();

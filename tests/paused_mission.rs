@@ -1,102 +1,45 @@
-//! A full mission with the daemon's pieces under paused tokio time: the AscTec link task
-//! over an in-process stream to the autopilot emulator, the PixArt driver on the
-//! register-level emulator, the mock servos and the flight stack, all stepped with the
-//! simulated world on one virtual clock.
+//! The daemon itself — device pollers, the AscTec link task over an in-process stream to
+//! the autopilot emulator, the PixArt driver on the register-level emulator, the simulated
+//! servos, the world and the control task — flying a whole mission under paused tokio
+//! time: deterministic, and in a fraction of the mission's duration.
 
-use std::time::Duration;
-
+use irland::config::Config;
+use irland::daemon::{self, Exit};
 use irland::mission::State;
-use irland::sim::scenario::Scenario;
-use irland::sim::world::{World, WorldParams, PHYSICS_DT_S};
-use irland::stack::{FlightStack, FrameInput, StackConfig, VehicleInput};
-use irland_hal::asctec::emulator::serve;
-use irland_hal::asctec::link::{self, LinkConfig};
-use irland_hal::asctec::Autopilot;
-use irland_hal::camera::mock::NoDelay;
-use irland_hal::camera::pixart::{PixArt, Sensitivity};
-use irland_hal::camera::{AxisFlips, IrCamera};
-use irland_hal::servo::{PanTilt, ServoCalibration, ServoPanTilt};
+
+fn sim_config(scenario: &str, extra: &[&str]) -> Config {
+    let mut overrides = vec![format!("sim.scenario={scenario}")];
+    overrides.extend(extra.iter().map(|s| s.to_string()));
+    Config::load(std::path::Path::new("config/sim.toml"), &overrides).unwrap()
+}
+
+async fn fly(cfg: Config) -> daemon::RunReport {
+    daemon::run(cfg, std::future::pending()).await.unwrap()
+}
 
 #[tokio::test(start_paused = true)]
-async fn a_full_mission_flies_under_paused_time() {
-    let origin = tokio::time::Instant::now();
-    let mut cfg = StackConfig::default();
-    cfg.mission.auto_takeoff = true;
-    let scenario = Scenario::built_in("rotate-ccw").unwrap();
-    let (mut world, devices) = World::new(&scenario, WorldParams::default(), cfg.estimator.camera, cfg.mission, 11);
-    let core = devices.autopilot.clone();
-    let autopilot = link::spawn(
-        move || {
-            let core = core.clone();
-            async move {
-                let (host, vehicle) = tokio::io::duplex(4096);
-                tokio::spawn(async move {
-                    let _ = serve(vehicle, core, origin).await;
-                });
-                Ok(host)
-            }
-        },
-        LinkConfig::default(),
-        origin,
-    );
-    let mut camera = PixArt::new(devices.pixart.clone(), NoDelay, Sensitivity::WiiLevel(3), AxisFlips::default())
-        .with_write_delay_ms(0);
-    let cal = ServoCalibration::default();
-    let mut servos = ServoPanTilt::new(
-        (devices.servos.output(0), cal),
-        (devices.servos.output(1), cal),
-        devices.servos.clone(),
-        (0.0, 0.17),
-    );
-    let mut stack = FlightStack::new(cfg);
-    let mut states = vec![State::Idle];
-    let mut tick = 0u64;
-    loop {
-        tokio::time::advance(Duration::from_secs_f64(PHYSICS_DT_S)).await;
-        for _ in 0..4 {
-            tokio::task::yield_now().await;
-        }
-        world.step(&devices);
-        tick += 1;
-        let now = origin.elapsed().as_secs_f64();
-        assert!((world.now_s - now).abs() < 1e-6, "one clock for world and tasks");
-        if !tick.is_multiple_of(4) {
-            continue;
-        }
-        let tel = autopilot.telemetry();
-        let measured = servos.measured(now).unwrap();
-        let f = camera.read_frame(now).unwrap();
-        let fresh = now - tel.imu_t_s < 0.08;
-        let frame = FrameInput {
-            t_sample_s: f.t_sample_s,
-            slots: f.slots,
-            repeated: f.repeated,
-            pan_rad: measured.pan_rad,
-            tilt_rad: measured.tilt_rad,
-            attitude_rad: tel.attitude_rad().filter(|_| fresh),
-            imu_heading_rad: tel.heading_rad().filter(|_| fresh),
-        };
-        let vehicle = VehicleInput { flying: tel.flying(), serial_switch_on: tel.serial_switch_on().unwrap_or(false) };
-        let out = stack.step(&frame, &vehicle, None, now);
-        autopilot.request(out.request, now);
-        servos.command(out.pan_tilt_rad.0, out.pan_tilt_rad.1, now).unwrap();
-        world.carrier_fast = out.state == State::Tracking;
-        if states.last() != Some(&out.state) {
-            states.push(out.state);
-        }
-        if out.state == State::Landed && !tel.flying() {
-            break;
-        }
-        assert!(now < 60.0, "mission did not finish: {states:?}");
-    }
+async fn the_daemon_flies_a_full_mission_under_paused_time() {
+    let wall = std::time::Instant::now();
+    let report = fly(sim_config("rotate-ccw", &[])).await;
+    let wall_s = wall.elapsed().as_secs_f64();
+    assert_eq!(report.exit, Exit::Landed, "{:?}", report.transitions);
+    let states: Vec<State> = report.transitions.iter().map(|t| t.to).collect();
     assert_eq!(
         states,
-        [State::Idle, State::Start, State::Departure, State::Tracking, State::Approach, State::Landing, State::Landed]
+        [State::Start, State::Departure, State::Tracking, State::Approach, State::Landing, State::Landed]
     );
-    let touchdown = world.contacts.iter().find(|c| c.on_deck).expect("touched down on the deck");
-    assert!(touchdown.offset_m.norm() < 0.08 && touchdown.vertical_speed_mps < 0.5, "{touchdown:?}");
-    let t = autopilot.telemetry();
-    // 50 Hz over the ~18 s flight.
-    assert!(t.commands_sent > 800 && t.decode.crc_errors == 0, "{t:?}");
-    autopilot.stop().await;
+    let (x, y) = report.touchdown_m.expect("touched down on the deck");
+    assert!(x.hypot(y) < 0.08, "touchdown ({x:.3}, {y:.3}) m");
+    let flight_s = report.transitions.last().unwrap().at_s;
+    eprintln!("{flight_s:.1} s mission flown in {wall_s:.2} s of wall time");
+    // The control task ran once per camera frame: 250 Hz over the mission.
+    assert!(report.performance.frames as f64 > 200.0 * flight_s, "{} frames", report.performance.frames);
+}
+
+#[tokio::test(start_paused = true)]
+async fn two_runs_of_the_daemon_are_identical() {
+    let a = fly(sim_config("circle-cw", &["sim.seed=5"])).await;
+    let b = fly(sim_config("circle-cw", &["sim.seed=5"])).await;
+    assert_eq!(a.transitions, b.transitions, "same times, states and reasons");
+    assert_eq!(a.touchdown_m, b.touchdown_m);
 }

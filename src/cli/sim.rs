@@ -5,11 +5,11 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
+use crate::config::Config;
 use crate::control::ControlConfig;
 use crate::estimate::Method;
 use crate::sim::montecarlo;
 use crate::sim::scenario::Scenario;
-use crate::stack::StackConfig;
 
 #[derive(Debug, clap::Args)]
 pub struct SimArgs {
@@ -36,7 +36,7 @@ pub fn run(args: &SimArgs) -> anyhow::Result<()> {
     if args.flights == 0 {
         anyhow::bail!("--flights must be at least 1");
     }
-    let mut cfg = StackConfig::default();
+    let mut cfg = Config::default();
     cfg.estimator.method = args.estimator;
     cfg.estimator.pixel_sigma_px = scenario.camera.pixel_noise_px.max(0.3);
     if args.estimator == Method::Paper {

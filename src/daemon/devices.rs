@@ -3,13 +3,15 @@
 
 use std::path::Path;
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
+
+use tokio::time::Instant;
 
 use irland_hal::asctec::emulator::EmulatorCore;
 use irland_hal::asctec::link::{self, LinkConfig, LinkHandle};
-use irland_hal::camera::mock::NoDelay;
+use irland_hal::camera::mock::{MockPixArt, NoDelay};
 use irland_hal::camera::pixart::PixArt;
-use irland_hal::camera::thread::{open_linux, CameraEvent, CameraThread};
+use irland_hal::camera::thread::{open_linux, CameraEvent, CameraTask, CameraThread};
 use irland_hal::camera::AxisFlips;
 use irland_hal::servo::feedback::{Ads1115Feedback, ModelFeedback, PotCalibration};
 use irland_hal::servo::pwm::{RppalPwm, SysfsPwm};
@@ -17,7 +19,7 @@ use irland_hal::servo::{AngleFeedback, PanTilt, PwmOutput, ServoPanTilt};
 use tokio::sync::mpsc;
 
 use super::cameras::{ReplayCamera, UdpCamera};
-use super::servo_thread::ServoThread;
+use super::servos::ServoDriver;
 use crate::config::{AutopilotBackend, CameraBackend, Config, FeedbackBackend, ServoBackend};
 use crate::sim::realtime::SimWorld;
 use crate::sim::scenario::Scenario;
@@ -65,12 +67,45 @@ pub fn preflight(cfg: &Config) -> Result<(), DeviceError> {
     Ok(())
 }
 
+/// The camera poller: a thread for a sensor on a real bus, a task for the rest.
+pub enum CameraPoller {
+    Thread(CameraThread),
+    Task(CameraTask),
+}
+
+impl CameraPoller {
+    pub fn stop(self) {
+        match self {
+            CameraPoller::Thread(t) => t.stop(),
+            CameraPoller::Task(t) => t.stop(),
+        }
+    }
+}
+
 pub struct Opened {
-    pub camera: CameraThread,
+    pub camera: CameraPoller,
     pub frames: mpsc::Receiver<CameraEvent>,
-    pub servos: ServoThread,
+    pub servos: ServoDriver,
     pub autopilot: LinkHandle,
     pub sim: Option<SimWorld>,
+}
+
+/// The autopilot link's settings from `[autopilot]`.
+pub fn link_config(cfg: &Config) -> LinkConfig {
+    LinkConfig { command_rate_hz: cfg.autopilot.command_rate_hz, ..LinkConfig::default() }
+}
+
+/// The PixArt driver on the simulated world's register-level emulator, set up from
+/// `[camera]` as the real sensor would be.
+pub fn sim_camera(cfg: &Config, devices: &SimDevices) -> PixArt<MockPixArt, NoDelay> {
+    let flips = AxisFlips { flip_u: cfg.camera.flip_u, flip_v: cfg.camera.flip_v };
+    PixArt::new(devices.pixart.clone(), NoDelay, cfg.sensitivity(), flips).with_write_delay_ms(0)
+}
+
+/// The simulated servos with the calibration and feedback `[servos]` names.
+pub fn sim_servos(cfg: &Config, devices: &SimDevices) -> Result<Box<dyn PanTilt>, DeviceError> {
+    let fb = feedback(cfg, Some(devices))?;
+    Ok(servo_pair(cfg, devices.servos.output(0), devices.servos.output(1), fb))
 }
 
 fn spawn_link<S, C, Fut>(connect: C, cfg: &Config, origin: Instant) -> LinkHandle
@@ -79,8 +114,7 @@ where
     C: FnMut() -> Fut + Send + 'static,
     Fut: std::future::Future<Output = std::io::Result<S>> + Send + 'static,
 {
-    let link_cfg = LinkConfig { command_rate_hz: cfg.autopilot.command_rate_hz, ..LinkConfig::default() };
-    link::spawn(connect, link_cfg, tokio::time::Instant::from_std(origin))
+    link::spawn(connect, link_config(cfg), origin)
 }
 
 fn servo_pair<P: PwmOutput + 'static, F: AngleFeedback + 'static>(
@@ -138,21 +172,28 @@ pub fn open(cfg: &Config, origin: Instant) -> Result<Opened, DeviceError> {
     };
     let sim_devices = sim_parts.as_ref().map(|(_, d)| d.clone());
 
-    // Servos first: their thread moves them to the safe pose at once.
-    let fb = feedback(cfg, sim_devices.as_ref())?;
-    let servos: Box<dyn PanTilt> = match (cfg.servos.backend, sim_devices.as_ref()) {
-        (ServoBackend::Sim, Some(d)) => servo_pair(cfg, d.servos.output(0), d.servos.output(1), fb),
+    // Servos first: their driver moves them to the safe pose at once.
+    let servos = match (cfg.servos.backend, sim_devices.as_ref()) {
+        (ServoBackend::Sim, Some(d)) => ServoDriver::spawn_task(sim_servos(cfg, d)?, cfg.servos.rate_hz, origin),
         (ServoBackend::Sim, None) => unreachable!("uses_sim() is true for a sim servo backend"),
         (ServoBackend::Sysfs, _) => {
+            let fb = feedback(cfg, sim_devices.as_ref())?;
             let open = |ch| SysfsPwm::open(&cfg.servos.sysfs_root, cfg.servos.sysfs_chip, ch);
             let err = |e: irland_hal::servo::ServoError| DeviceError::Open {
                 what: "PWM",
                 path: cfg.servos.sysfs_root.display().to_string(),
                 message: e.to_string(),
             };
-            servo_pair(cfg, open(cfg.servos.pan_channel).map_err(err)?, open(cfg.servos.tilt_channel).map_err(err)?, fb)
+            let pair = servo_pair(
+                cfg,
+                open(cfg.servos.pan_channel).map_err(err)?,
+                open(cfg.servos.tilt_channel).map_err(err)?,
+                fb,
+            );
+            ServoDriver::spawn_thread(pair, cfg.servos.rate_hz, origin.into_std())?
         }
         (ServoBackend::Rppal, _) => {
+            let fb = feedback(cfg, sim_devices.as_ref())?;
             let neutral =
                 |c: &crate::config::ServoCalibrationConfig| Duration::from_secs_f64(c.pulse_neutral_us * 1e-6);
             let err = |e: irland_hal::servo::ServoError| DeviceError::Open {
@@ -162,10 +203,9 @@ pub fn open(cfg: &Config, origin: Instant) -> Result<Opened, DeviceError> {
             };
             let pan = RppalPwm::open(cfg.servos.pan_channel as u8, neutral(&cfg.servos.pan)).map_err(err)?;
             let tilt = RppalPwm::open(cfg.servos.tilt_channel as u8, neutral(&cfg.servos.tilt)).map_err(err)?;
-            servo_pair(cfg, pan, tilt, fb)
+            ServoDriver::spawn_thread(servo_pair(cfg, pan, tilt, fb), cfg.servos.rate_hz, origin.into_std())?
         }
     };
-    let servos = ServoThread::spawn(servos, cfg.servos.rate_hz, origin)?;
 
     let (tx, frames) = mpsc::channel(16);
     let flips = AxisFlips { flip_u: cfg.camera.flip_u, flip_v: cfg.camera.flip_v };
@@ -178,12 +218,11 @@ pub fn open(cfg: &Config, origin: Instant) -> Result<Opened, DeviceError> {
                 path,
                 message: e.to_string(),
             })?;
-            CameraThread::spawn(cam, rate, origin, tx)?
+            CameraPoller::Thread(CameraThread::spawn(cam, rate, origin.into_std(), tx)?)
         }
         CameraBackend::Sim => {
             let d = sim_devices.as_ref().expect("sim camera implies a sim world");
-            let cam = PixArt::new(d.pixart.clone(), NoDelay, cfg.sensitivity(), flips).with_write_delay_ms(0);
-            CameraThread::spawn(cam, rate, origin, tx)?
+            CameraPoller::Task(CameraTask::spawn(sim_camera(cfg, d), rate, origin, tx))
         }
         CameraBackend::Replay => {
             let path = cfg.camera.replay_file.clone().unwrap_or_default();
@@ -192,7 +231,7 @@ pub fn open(cfg: &Config, origin: Instant) -> Result<Opened, DeviceError> {
                 path: path.display().to_string(),
                 message: e.to_string(),
             })?;
-            CameraThread::spawn(cam, rate, origin, tx)?
+            CameraPoller::Task(CameraTask::spawn(cam, rate, origin, tx))
         }
         CameraBackend::Udp => {
             let cam = UdpCamera::bind(&cfg.camera.udp_listen).map_err(|e| DeviceError::Open {
@@ -200,7 +239,7 @@ pub fn open(cfg: &Config, origin: Instant) -> Result<Opened, DeviceError> {
                 path: cfg.camera.udp_listen.clone(),
                 message: e.to_string(),
             })?;
-            CameraThread::spawn(cam, rate, origin, tx)?
+            CameraPoller::Task(CameraTask::spawn(cam, rate, origin, tx))
         }
     };
 
@@ -222,7 +261,7 @@ pub fn open(cfg: &Config, origin: Instant) -> Result<Opened, DeviceError> {
         AutopilotBackend::Sim => {
             let core: Arc<Mutex<EmulatorCore>> =
                 sim_devices.as_ref().expect("sim autopilot implies a sim world").autopilot.clone();
-            let t0 = tokio::time::Instant::from_std(origin);
+            let t0 = origin;
             spawn_link(
                 move || {
                     let core = core.clone();
@@ -240,9 +279,7 @@ pub fn open(cfg: &Config, origin: Instant) -> Result<Opened, DeviceError> {
         }
     };
 
-    let sim = match sim_parts {
-        Some((world, devices)) => Some(SimWorld::spawn(world, devices, origin)?),
-        None => None,
-    };
+    let sim = sim_parts.map(|(world, devices)| SimWorld::spawn(world, devices, origin));
+
     Ok(Opened { camera, frames, servos, autopilot, sim })
 }

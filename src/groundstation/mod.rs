@@ -15,7 +15,9 @@ pub mod transport;
 pub mod vehicle;
 
 use std::path::PathBuf;
-use std::time::{Duration, Instant, SystemTime};
+use std::time::{Duration, SystemTime};
+
+use tokio::time::Instant;
 
 use mavlink::dialects::common::{MavMessage, MavSeverity};
 use mavlink::{MAVLinkV2MessageRaw, MavHeader};

@@ -35,9 +35,12 @@ pub enum ToControl {
         id: u64,
         command: Command,
     },
-    /// New tunables; `note` goes into the flight log.
+    /// New tunables after parameter `param` was set to `value`; `note` goes into the
+    /// flight log.
     Tunables {
         stack: Box<StackConfig>,
+        param: &'static str,
+        value: f64,
         note: String,
     },
 }
@@ -311,7 +314,12 @@ impl VehicleLink {
                 out.messages.push(self.param_value(i));
                 let note = format!("param {name} = {} (was {})", self.tunables.get(i), before.get(i));
                 if self.tunables.stack != before.stack {
-                    out.to_control.push(ToControl::Tunables { stack: Box::new(self.tunables.stack), note });
+                    out.to_control.push(ToControl::Tunables {
+                        stack: Box::new(self.tunables.stack),
+                        param: super::params::PARAMS[i].name,
+                        value: self.tunables.get(i),
+                        note,
+                    });
                 }
                 out.params_changed = true;
             }
@@ -740,7 +748,7 @@ mod tests {
         let mut out = Outbox::default();
         l.on_frame(&frame(&set(6.0), None), 0.0, 0, &Snapshot::default(), &mut out);
         assert!(out.params_changed);
-        let Some(ToControl::Tunables { stack, note }) = out.to_control.first() else { panic!("no tunables") };
+        let Some(ToControl::Tunables { stack, note, .. }) = out.to_control.first() else { panic!("no tunables") };
         assert_eq!((stack.control.xy.kp, note.as_str()), (6.0, "param PID_XY_P = 6 (was 9)"));
         let mut out = Outbox::default();
         l.on_frame(&frame(&set(60.0), None), 0.1, 0, &Snapshot::default(), &mut out);

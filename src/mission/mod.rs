@@ -85,6 +85,13 @@ impl Command {
             Command::Hold => "hold",
         }
     }
+
+    /// The command [`Command::name`] names.
+    pub fn from_name(name: &str) -> Option<Command> {
+        [Command::Takeoff, Command::Approach, Command::Abort, Command::Disarm, Command::Hold]
+            .into_iter()
+            .find(|c| c.name() == name)
+    }
 }
 
 /// A command the mission did not carry out, and why.

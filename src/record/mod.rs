@@ -7,6 +7,7 @@
 //! Oldest run folders are deleted when the total exceeds the configured cap.
 
 pub mod frames;
+pub mod inputs;
 pub mod plot;
 pub mod writer;
 
@@ -14,107 +15,155 @@ use std::fs::{self, File};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-/// Header of `flight.csv`.
-pub const FLIGHT_HEADER: &str = "t_s,state,frame_t_s,spots,est_valid,x_m,y_m,z_m,yaw_rad,confidence,\
-set_x_m,set_y_m,set_z_m,cmd_pitch,cmd_roll,cmd_yaw,cmd_thrust,cmd_ctrl,pan_rad,tilt_rad,roll_rad,pitch_rad,battery_v,flying,event";
+use irland_hal::asctec::codec::CtrlInput;
+use irland_hal::asctec::AutopilotRequest;
+use serde::{Deserialize, Serialize};
 
-/// One recorded control step.
-#[derive(Debug, Clone, PartialEq)]
+use crate::mission::State;
+
+/// One recorded control step: a row of `flight.csv`. Written and read through serde, so
+/// the columns are the field names and cannot drift between writer and readers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FlightRecord {
     pub t_s: f64,
-    pub state: &'static str,
-    /// The new camera frame of this step (repeats are not written to `frames.csv`).
-    pub frame: Option<frames::RawFrame>,
+    pub state: State,
+    /// Sample time of the frame this step used (the step's own time without one).
     pub frame_t_s: f64,
     pub spots: usize,
-    pub estimate: Option<(nalgebra::Vector3<f64>, f64, f64)>,
-    pub setpoint: Option<nalgebra::Vector3<f64>>,
-    pub command: Option<irland_hal::asctec::codec::CtrlInput>,
-    pub pan_tilt_rad: (f64, f64),
-    pub attitude_rad: Option<(f64, f64)>,
+    /// 1 when the estimator produced a pose this step.
+    pub est_valid: u8,
+    pub x_m: Option<f64>,
+    pub y_m: Option<f64>,
+    pub z_m: Option<f64>,
+    pub yaw_rad: Option<f64>,
+    pub confidence: Option<f64>,
+    pub set_x_m: Option<f64>,
+    pub set_y_m: Option<f64>,
+    pub set_z_m: Option<f64>,
+    pub cmd_pitch: Option<i16>,
+    pub cmd_roll: Option<i16>,
+    pub cmd_yaw: Option<i16>,
+    pub cmd_thrust: Option<i16>,
+    pub cmd_ctrl: Option<i16>,
+    /// What the autopilot was asked for: `sticks`, `start-motors`, `stop-motors`, `release`.
+    pub request: RequestKind,
+    /// The mount angles the stack used.
+    pub pan_rad: f64,
+    pub tilt_rad: f64,
+    pub roll_rad: Option<f64>,
+    pub pitch_rad: Option<f64>,
     pub battery_v: Option<f64>,
-    pub flying: bool,
+    pub flying: u8,
+    /// State changes and parameter changes of this step.
     pub event: String,
 }
 
-/// An optional number with fixed decimals; empty when absent.
-struct Opt(Option<f64>, usize);
-
-impl std::fmt::Display for Opt {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self.0 {
-            Some(v) => write!(f, "{v:.*}", self.1),
-            None => Ok(()),
-        }
-    }
+/// The kind of an [`AutopilotRequest`], as `flight.csv` names it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RequestKind {
+    Sticks,
+    StartMotors,
+    StopMotors,
+    Release,
 }
 
-/// An optional integer; empty when absent.
-struct OptInt(Option<i16>);
-
-impl std::fmt::Display for OptInt {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self.0 {
-            Some(v) => write!(f, "{v}"),
-            None => Ok(()),
-        }
-    }
-}
-
-/// The `flight.csv` row, written without intermediate allocations (the recorder runs on
-/// the control path).
-impl std::fmt::Display for FlightRecord {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let (valid, x, y, z, yaw, conf) = match self.estimate {
-            Some((p, yaw, c)) => ("1", Some(p.x), Some(p.y), Some(p.z), Some(yaw), Some(c)),
-            None => ("0", None, None, None, None, None),
+impl FlightRecord {
+    /// Sets the request columns.
+    pub fn set_request(&mut self, request: AutopilotRequest) {
+        let c = match request {
+            AutopilotRequest::Sticks(c) => Some(c),
+            _ => None,
         };
-        let c = self.command;
-        let sp = self.setpoint;
-        write!(
-            f,
-            "{:.4},{},{:.4},{},{},{},{},{},{},{},{},{},{},",
-            self.t_s,
-            self.state,
-            self.frame_t_s,
-            self.spots,
-            valid,
-            Opt(x, 4),
-            Opt(y, 4),
-            Opt(z, 4),
-            Opt(yaw, 4),
-            Opt(conf, 1),
-            Opt(sp.map(|s| s.x), 4),
-            Opt(sp.map(|s| s.y), 4),
-            Opt(sp.map(|s| s.z), 4),
-        )?;
-        write!(
-            f,
-            "{},{},{},{},{},{:.4},{:.4},{},{},{},{},",
-            OptInt(c.map(|c| c.pitch)),
-            OptInt(c.map(|c| c.roll)),
-            OptInt(c.map(|c| c.yaw)),
-            OptInt(c.map(|c| c.thrust)),
-            OptInt(c.map(|c| c.ctrl)),
-            self.pan_tilt_rad.0,
-            self.pan_tilt_rad.1,
-            Opt(self.attitude_rad.map(|a| a.0), 4),
-            Opt(self.attitude_rad.map(|a| a.1), 4),
-            Opt(self.battery_v, 2),
-            self.flying as u8,
-        )?;
-        for ch in self.event.chars() {
-            std::fmt::Write::write_char(f, if ch == ',' { ';' } else { ch })?;
-        }
-        Ok(())
+        self.request = match request {
+            AutopilotRequest::Sticks(_) => RequestKind::Sticks,
+            AutopilotRequest::StartMotors => RequestKind::StartMotors,
+            AutopilotRequest::StopMotors => RequestKind::StopMotors,
+            AutopilotRequest::Release => RequestKind::Release,
+        };
+        self.cmd_pitch = c.map(|c| c.pitch);
+        self.cmd_roll = c.map(|c| c.roll);
+        self.cmd_yaw = c.map(|c| c.yaw);
+        self.cmd_thrust = c.map(|c| c.thrust);
+        self.cmd_ctrl = c.map(|c| c.ctrl);
     }
+
+    /// The request the row records.
+    pub fn request(&self) -> AutopilotRequest {
+        match self.request {
+            RequestKind::Sticks => AutopilotRequest::Sticks(CtrlInput {
+                pitch: self.cmd_pitch.unwrap_or(0),
+                roll: self.cmd_roll.unwrap_or(0),
+                yaw: self.cmd_yaw.unwrap_or(0),
+                thrust: self.cmd_thrust.unwrap_or(0),
+                ctrl: self.cmd_ctrl.unwrap_or(0),
+            }),
+            RequestKind::StartMotors => AutopilotRequest::StartMotors,
+            RequestKind::StopMotors => AutopilotRequest::StopMotors,
+            RequestKind::Release => AutopilotRequest::Release,
+        }
+    }
+}
+
+/// The columns of `flight.csv`, in order.
+pub fn flight_header() -> Vec<String> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    let blank = FlightRecord::blank(0.0);
+    let _ = w.serialize(&blank);
+    let bytes = w.into_inner().unwrap_or_default();
+    let text = String::from_utf8_lossy(&bytes);
+    text.lines().next().unwrap_or("").split(',').map(str::to_string).collect()
+}
+
+impl FlightRecord {
+    /// A row with nothing known yet, at `t_s`.
+    pub fn blank(t_s: f64) -> Self {
+        FlightRecord {
+            t_s,
+            state: State::Idle,
+            frame_t_s: t_s,
+            spots: 0,
+            est_valid: 0,
+            x_m: None,
+            y_m: None,
+            z_m: None,
+            yaw_rad: None,
+            confidence: None,
+            set_x_m: None,
+            set_y_m: None,
+            set_z_m: None,
+            cmd_pitch: None,
+            cmd_roll: None,
+            cmd_yaw: None,
+            cmd_thrust: None,
+            cmd_ctrl: None,
+            request: RequestKind::Release,
+            pan_rad: 0.0,
+            tilt_rad: 0.0,
+            roll_rad: None,
+            pitch_rad: None,
+            battery_v: None,
+            flying: 0,
+            event: String::new(),
+        }
+    }
+}
+
+/// What the recorder keeps of one step: the loop's input (for `irland replay`), the new
+/// camera frame if any (for `frames.csv`) and the step's outcome.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepRecord {
+    pub input: inputs::InputRecord,
+    pub frame: Option<frames::RawFrame>,
+    pub flight: FlightRecord,
 }
 
 /// Appends records; call [`Recorder::flush`] on a timer.
 pub struct Recorder {
     dir: PathBuf,
     frames: BufWriter<File>,
-    flight: BufWriter<File>,
+    flight: csv::Writer<File>,
+    inputs: csv::Writer<File>,
 }
 
 impl Recorder {
@@ -132,24 +181,26 @@ impl Recorder {
         fs::create_dir_all(&dir)?;
         let mut frames = BufWriter::new(File::create(dir.join("frames.csv"))?);
         writeln!(frames, "{}", frames::HEADER)?;
-        let mut flight = BufWriter::new(File::create(dir.join("flight.csv"))?);
-        writeln!(flight, "{FLIGHT_HEADER}")?;
-        Ok(Recorder { dir, frames, flight })
+        let flight = csv::Writer::from_path(dir.join("flight.csv"))?;
+        let inputs = csv::Writer::from_path(dir.join(inputs::FILE))?;
+        Ok(Recorder { dir, frames, flight, inputs })
     }
 
     pub fn dir(&self) -> &Path {
         &self.dir
     }
 
-    pub fn append(&mut self, r: &FlightRecord) -> std::io::Result<()> {
+    pub fn append(&mut self, r: &StepRecord) -> std::io::Result<()> {
         if let Some(frame) = &r.frame {
             writeln!(self.frames, "{frame}")?;
         }
-        writeln!(self.flight, "{r}")
+        self.inputs.serialize(&r.input).map_err(std::io::Error::other)?;
+        self.flight.serialize(&r.flight).map_err(std::io::Error::other)
     }
 
     pub fn flush(&mut self) -> std::io::Result<()> {
         self.frames.flush()?;
+        self.inputs.flush()?;
         self.flight.flush()
     }
 }
@@ -204,26 +255,33 @@ mod tests {
     fn records_are_flushed_and_readable() {
         let root = tempfile::tempdir().unwrap();
         let mut r = Recorder::create(root.path(), u64::MAX).unwrap();
-        let rec = FlightRecord {
-            t_s: 1.0,
-            state: "tracking",
-            frame: Some(frames::parse_line("1.0000,1,2,3,4,5,6,7,8,9,1023,1023,15").unwrap()),
-            frame_t_s: 0.99,
+        let mut flight = FlightRecord {
+            state: State::Tracking,
             spots: 3,
-            estimate: Some((nalgebra::Vector3::new(1.2, 0.0, 0.2), 0.01, 90.0)),
-            setpoint: None,
-            command: None,
-            pan_tilt_rad: (0.0, 0.1),
-            attitude_rad: None,
+            est_valid: 1,
+            x_m: Some(1.2),
             battery_v: Some(12.1),
-            flying: true,
+            flying: 1,
             event: "state: tracking, reached".into(),
+            ..FlightRecord::blank(1.0)
+        };
+        let sticks = CtrlInput { pitch: -3, roll: 4, yaw: 5, thrust: 2100, ctrl: 15 };
+        flight.set_request(AutopilotRequest::Sticks(sticks));
+        let rec = StepRecord {
+            input: inputs::InputRecord::blank(1.0),
+            frame: Some(frames::parse_line("1.0000,1,2,3,4,5,6,7,8,9,1023,1023,15").unwrap()),
+            flight: flight.clone(),
         };
         r.append(&rec).unwrap();
         r.flush().unwrap();
-        let text = fs::read_to_string(r.dir().join("flight.csv")).unwrap();
-        let row = text.lines().nth(1).unwrap();
-        assert_eq!(row.split(',').count(), FLIGHT_HEADER.split(',').count(), "{row}");
-        assert!(row.ends_with("state: tracking; reached"));
+        let mut rd = csv::Reader::from_path(r.dir().join("flight.csv")).unwrap();
+        let header: Vec<String> = rd.headers().unwrap().iter().map(str::to_string).collect();
+        assert_eq!(header, flight_header());
+        let back: FlightRecord = rd.deserialize().next().unwrap().unwrap();
+        assert_eq!(back, flight, "the event's comma is quoted, not lost");
+        assert_eq!(back.request(), AutopilotRequest::Sticks(sticks));
+        for col in ["t_s", "state", "x_m", "set_x_m", "cmd_thrust", "cmd_ctrl", "request", "event"] {
+            assert!(header.iter().any(|h| h == col), "{col} in {header:?}");
+        }
     }
 }

@@ -6,13 +6,13 @@ use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender, TrySendError
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use super::{FlightRecord, Recorder};
+use super::{Recorder, StepRecord};
 
 /// Records the channel holds: four seconds at 250 Hz, far more than a disk hiccup.
 const QUEUE_RECORDS: usize = 1024;
 
 pub struct RecorderThread {
-    tx: Option<SyncSender<FlightRecord>>,
+    tx: Option<SyncSender<StepRecord>>,
     join: Option<JoinHandle<()>>,
     /// Records dropped because the queue was full (the disk stalled).
     pub dropped: u64,
@@ -29,7 +29,7 @@ impl RecorderThread {
 
     /// Queues a record; never blocks. After a write error the thread has stopped and
     /// records are discarded (the error was logged once).
-    pub fn record(&mut self, r: FlightRecord) {
+    pub fn record(&mut self, r: StepRecord) {
         let Some(tx) = &self.tx else { return };
         match tx.try_send(r) {
             Ok(()) => {}
@@ -52,7 +52,7 @@ impl RecorderThread {
     }
 }
 
-fn write_records(mut recorder: Recorder, rx: Receiver<FlightRecord>, flush_interval: Duration) {
+fn write_records(mut recorder: Recorder, rx: Receiver<StepRecord>, flush_interval: Duration) {
     let mut last_flush = Instant::now();
     loop {
         let next = rx.recv_timeout(flush_interval.saturating_sub(last_flush.elapsed()));
@@ -81,21 +81,11 @@ fn write_records(mut recorder: Recorder, rx: Receiver<FlightRecord>, flush_inter
 mod tests {
     use super::*;
 
-    fn record(t_s: f64, event: &str) -> FlightRecord {
-        FlightRecord {
-            t_s,
-            state: "idle",
+    fn record(t_s: f64, event: &str) -> StepRecord {
+        StepRecord {
+            input: crate::record::inputs::InputRecord::blank(t_s),
             frame: None,
-            frame_t_s: t_s,
-            spots: 0,
-            estimate: None,
-            setpoint: None,
-            command: None,
-            pan_tilt_rad: (0.0, 0.0),
-            attitude_rad: None,
-            battery_v: None,
-            flying: false,
-            event: event.to_string(),
+            flight: crate::record::FlightRecord { event: event.to_string(), ..crate::record::FlightRecord::blank(t_s) },
         }
     }
 

@@ -106,7 +106,7 @@ pub async fn run(opts: BenchOptions, shutdown: impl std::future::Future<Output =
     let port = tokio_serial::new(&opts.serial, opts.baud)
         .open_native_async()
         .map_err(|e| anyhow::anyhow!("cannot open serial port {}: {e}", opts.serial))?;
-    let sim = SimWorld::spawn(world, devices.clone(), origin)?;
+    let sim = SimWorld::spawn(world, devices.clone(), tokio::time::Instant::from_std(origin));
     let core = devices.autopilot.clone();
     let serve =
         tokio::spawn(irland_hal::asctec::emulator::serve(port, core.clone(), tokio::time::Instant::from_std(origin)));

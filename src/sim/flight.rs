@@ -1,29 +1,25 @@
 //! One simulated flight in simulated time: the world, the HAL's emulated devices with
-//! their real drivers and codecs, and the flight stack, stepped deterministically.
+//! their real drivers and codecs (set up from the same config sections as the daemon's),
+//! and the control loop, stepped deterministically without a runtime.
 
 use bytes::BytesMut;
 use irland_hal::asctec::codec::{encode_ctrl_input, encode_poll, VehicleDecoder};
-use irland_hal::asctec::link::{apply, CommandScheduler, LinkConfig};
+use irland_hal::asctec::link::{apply, CommandScheduler};
 use irland_hal::asctec::{AutopilotRequest, AutopilotTelemetry};
-use irland_hal::camera::mock::NoDelay;
-use irland_hal::camera::pixart::{PixArt, Sensitivity};
-use irland_hal::camera::{AxisFlips, IrCamera};
-use irland_hal::servo::{PanTilt, ServoCalibration, ServoPanTilt};
+use irland_hal::camera::IrCamera;
 use serde::Serialize;
 
 use super::metrics::PhaseAccs;
 use super::scenario::Scenario;
 use super::world::{Contact, World, WorldParams, PHYSICS_DT_S};
+use crate::config::Config;
+use crate::control_loop::{CameraInput, ControlLoop, LoopConfig, LoopInput, TelemetryInput};
+use crate::daemon::devices;
 use crate::estimate::geometry::wrap_angle;
-use crate::mission::State;
-use crate::stack::{FlightStack, FrameInput, StackConfig, VehicleInput};
+use crate::mission::{State, Transition};
 
-/// Camera poll period (250 Hz).
-pub const CAMERA_POLL_S: f64 = 0.004;
 /// The IMU_CALCDATA frame needs ~18 ms on the wire at 57600 baud.
 const TELEMETRY_DELAY_S: f64 = 0.02;
-/// Telemetry attitude older than this is not used as the estimator's prior.
-const ATTITUDE_FRESH_S: f64 = 0.08;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FlightOptions {
@@ -70,7 +66,7 @@ pub struct FlightResult {
     /// Every time the skids met a surface.
     pub contacts: Vec<Contact>,
     pub sim_time_s: f64,
-    pub transitions: Vec<(f64, State, State, String)>,
+    pub transitions: Vec<Transition>,
     pub log: Vec<LogRow>,
     /// The last stick command the autopilot received.
     pub final_command: Option<irland_hal::asctec::codec::CtrlInput>,
@@ -86,31 +82,27 @@ fn phase_index(s: State) -> Option<usize> {
     }
 }
 
-/// Flies one mission and judges it.
-pub fn run_flight(scenario: &Scenario, stack_cfg: &StackConfig, seed: u64, opts: FlightOptions) -> FlightResult {
-    let mut mission_cfg = stack_cfg.mission;
-    mission_cfg.auto_takeoff = true;
-    let cfg = StackConfig { mission: mission_cfg, ..*stack_cfg };
-    let (mut world, devices) = World::new(scenario, WorldParams::default(), cfg.estimator.camera, cfg.mission, seed);
-    let mut camera = PixArt::new(devices.pixart.clone(), NoDelay, Sensitivity::WiiLevel(3), AxisFlips::default())
-        .with_write_delay_ms(0);
-    let cal = ServoCalibration::default();
-    let safe = (cfg.pan_tilt.safe_pan_deg.to_radians(), cfg.pan_tilt.safe_tilt_deg.to_radians());
-    let mut servos = ServoPanTilt::new(
-        (devices.servos.output(0), cal),
-        (devices.servos.output(1), cal),
-        devices.servos.clone(),
-        safe,
-    );
+/// Flies one mission and judges it. The stack and the devices are set up from `cfg`
+/// as the daemon would set them up; the take-off starts automatically.
+pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOptions) -> FlightResult {
+    let mut cfg = cfg.clone();
+    cfg.mission.auto_takeoff = true;
+    let stack_cfg = cfg.stack();
+    let (mut world, devices) =
+        World::new(scenario, WorldParams::default(), stack_cfg.estimator.camera, stack_cfg.mission, seed);
+    let mut camera = devices::sim_camera(&cfg, &devices);
+    let mut servos = devices::sim_servos(&cfg, &devices).expect("the sim feedback backend opens nothing");
     let _ = servos.safe_pose(0.0);
-    let mut stack = FlightStack::new(cfg);
-    let link = LinkConfig::default();
+    let loop_cfg = LoopConfig { exit_after_landing: false, max_run_s: 0.0, ..LoopConfig::from(&cfg.daemon) };
+    let mut control = ControlLoop::new(stack_cfg, loop_cfg);
+    let link = devices::link_config(&cfg);
     let mut scheduler = CommandScheduler::default();
     let mut decoder = VehicleDecoder::default();
     let mut rx_queue: std::collections::VecDeque<(f64, BytesMut)> = Default::default();
     let mut rx = BytesMut::new();
     let mut telemetry = AutopilotTelemetry::default();
     let mut request = (AutopilotRequest::Release, 0.0);
+    let mut measured = (0.0, 0.0);
 
     let mut result = FlightResult {
         seed,
@@ -125,7 +117,7 @@ pub fn run_flight(scenario: &Scenario, stack_cfg: &StackConfig, seed: u64, opts:
         log: Vec::new(),
         final_command: None,
     };
-    let poll_every = (CAMERA_POLL_S / PHYSICS_DT_S).round() as u64;
+    let poll_every = (1.0 / cfg.camera.rate_hz / PHYSICS_DT_S).round().max(1.0) as u64;
     let cmd_every = (1.0 / link.command_rate_hz / PHYSICS_DT_S).round() as u64;
     let mut tick: u64 = 0;
     let mut cmd_tick: u32 = 0;
@@ -165,41 +157,30 @@ pub fn run_flight(scenario: &Scenario, stack_cfg: &StackConfig, seed: u64, opts:
         }
 
         if tick.is_multiple_of(poll_every) {
-            let measured = servos.measured(now).unwrap_or_default();
-            let fresh = now - telemetry.imu_t_s <= ATTITUDE_FRESH_S;
-            let attitude = telemetry.attitude_rad().filter(|_| fresh);
-            let heading = telemetry.heading_rad().filter(|_| fresh);
+            if let Ok(m) = servos.measured(now) {
+                measured = (m.pan_rad, m.tilt_rad);
+            }
             let stalled = scenario.faults.camera_stalled(now);
-            let frame = match camera.read_frame(now).ok().filter(|_| !stalled) {
-                Some(f) => FrameInput {
-                    t_sample_s: f.t_sample_s,
-                    slots: f.slots,
-                    repeated: f.repeated,
-                    pan_rad: measured.pan_rad,
-                    tilt_rad: measured.tilt_rad,
-                    attitude_rad: attitude,
-                    imu_heading_rad: heading,
-                },
-                None => FrameInput {
-                    t_sample_s: now,
-                    slots: [None; 4],
-                    repeated: false,
-                    pan_rad: measured.pan_rad,
-                    tilt_rad: measured.tilt_rad,
-                    attitude_rad: attitude,
-                    imu_heading_rad: heading,
-                },
+            let camera = match camera.read_frame(now) {
+                Ok(_) if stalled => CameraInput::Missing,
+                Ok(f) => CameraInput::Frame(f),
+                Err(_) => CameraInput::Error,
             };
-            let vehicle = VehicleInput {
-                flying: telemetry.flying(),
-                serial_switch_on: telemetry.serial_switch_on().unwrap_or(false),
-            };
-            let out = stack.step(&frame, &vehicle, None, now);
+            let out = control.step(LoopInput {
+                now_s: now,
+                camera,
+                telemetry: TelemetryInput::from(&telemetry),
+                servo_rad: measured,
+                servo_errors: 0,
+                requests: Vec::new(),
+            });
+            let frame = out.frame;
+            let out = out.stack;
             request = (out.request, now);
             let _ = servos.command(out.pan_tilt_rad.0, out.pan_tilt_rad.1, now);
             world.carrier_fast = out.state == State::Tracking;
             if let Some(t) = &out.transition {
-                result.transitions.push((t.at_s, t.from, t.to, t.reason.clone()));
+                result.transitions.push(t.clone());
             }
             let truth = world.truth();
             was_airborne |= out.state.airborne() && !world.on_deck();
@@ -236,8 +217,8 @@ pub fn run_flight(scenario: &Scenario, stack_cfg: &StackConfig, seed: u64, opts:
                     set_y_m: sp.map_or(f64::NAN, |p| p.y),
                     set_z_m: sp.map_or(f64::NAN, |p| p.z),
                     thrust,
-                    pan_rad: measured.pan_rad,
-                    tilt_rad: measured.tilt_rad,
+                    pan_rad: frame.pan_rad,
+                    tilt_rad: frame.tilt_rad,
                 });
             }
             // Judge contacts as they happen.

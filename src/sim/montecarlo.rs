@@ -9,8 +9,8 @@ use serde::Serialize;
 use super::flight::{run_flight, FlightOptions, FlightResult};
 use super::metrics::{ErrorAcc, PhaseAccs, PhaseStats, PHASES};
 use super::scenario::Scenario;
+use crate::config::Config;
 use crate::estimate::Method;
-use crate::stack::StackConfig;
 
 /// Seed of flight `i` of a run seeded with `seed` (SplitMix64, so neighbours differ).
 pub fn flight_seed(seed: u64, i: usize) -> u64 {
@@ -68,7 +68,7 @@ fn by_phase(accs: &PhaseAccs) -> std::collections::BTreeMap<String, PhaseStats> 
 /// Runs `flights` flights; `progress` is called after each with (done, succeeded).
 pub fn run(
     scenario: &Scenario,
-    cfg: &StackConfig,
+    cfg: &Config,
     flights: usize,
     seed: u64,
     progress: &(dyn Fn(usize, usize) + Sync),
@@ -89,7 +89,7 @@ pub fn run(
     (summarise(scenario, cfg, &results, start.elapsed().as_secs_f64()), results)
 }
 
-pub fn summarise(scenario: &Scenario, cfg: &StackConfig, results: &[FlightResult], wall_time_s: f64) -> Summary {
+pub fn summarise(scenario: &Scenario, cfg: &Config, results: &[FlightResult], wall_time_s: f64) -> Summary {
     let mut control = PhaseAccs::default();
     let mut estimation = PhaseAccs::default();
     let mut touch = ErrorAcc::default();

@@ -1,8 +1,11 @@
-//! The camera's polling thread: blocking I²C stays off the async runtime.
+//! The camera's poller, in two drivers around one poll: a thread for a sensor on a real
+//! bus (blocking I²C stays off the async runtime) and a tokio task for sources that never
+//! block (the emulator, a replayed file, the bench's UDP stream), which then run on tokio's
+//! clock — paused in tests, so a whole mission flies in simulated time.
 //!
-//! The thread polls at a fixed rate on absolute deadlines (no drift), stamps each frame
-//! with the middle of its read, and hands it over with `try_send`, so a slow consumer
-//! costs dropped frames (counted) but never a late poll.
+//! Both poll at a fixed rate on absolute deadlines (no drift), stamp each frame with the
+//! middle of its read, and hand it over with `try_send`, so a slow consumer costs dropped
+//! frames (counted) but never a late poll.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -21,23 +24,60 @@ pub enum CameraEvent {
     Error(String),
 }
 
-/// Counters of the camera thread.
+/// Counters of the camera poller.
 #[derive(Debug, Default)]
 pub struct CameraStats {
+    /// Reads attempted.
     pub polls: AtomicU64,
+    /// Reads that failed.
     pub errors: AtomicU64,
+    /// Events the consumer had no room for.
     pub dropped: AtomicU64,
+}
+
+/// One poll at `now_s()`, stamped with the middle of the read, handed to `tx`. False once
+/// the receiver is gone.
+fn poll_once<C: IrCamera>(
+    camera: &mut C,
+    now_s: impl Fn() -> f64,
+    stats: &CameraStats,
+    tx: &mpsc::Sender<CameraEvent>,
+) -> bool {
+    let before = now_s();
+    let result = camera.read_frame(before);
+    let after = now_s();
+    stats.polls.fetch_add(1, Ordering::Relaxed);
+    let event = match result {
+        Ok(mut frame) => {
+            frame.t_sample_s = before + (after - before) / 2.0;
+            CameraEvent::Frame(frame)
+        }
+        Err(e) => {
+            stats.errors.fetch_add(1, Ordering::Relaxed);
+            CameraEvent::Error(e.to_string())
+        }
+    };
+    match tx.try_send(event) {
+        Ok(()) => true,
+        Err(mpsc::error::TrySendError::Full(_)) => {
+            stats.dropped.fetch_add(1, Ordering::Relaxed);
+            true
+        }
+        Err(mpsc::error::TrySendError::Closed(_)) => false,
+    }
 }
 
 /// A running camera thread; dropping it does not stop it, [`CameraThread::stop`] does.
 pub struct CameraThread {
     stop: Arc<AtomicBool>,
+    /// Poll, error and drop counters.
     pub stats: Arc<CameraStats>,
     join: Option<JoinHandle<()>>,
 }
 
 impl CameraThread {
-    /// Starts polling `camera` at `rate_hz`; times are seconds since `origin`.
+    /// Starts polling `camera` at `rate_hz` on a thread; times are seconds since `origin`
+    /// on the system's monotonic clock.
     pub fn spawn<C>(
         mut camera: C,
         rate_hz: f64,
@@ -53,29 +93,8 @@ impl CameraThread {
         let period = Duration::from_secs_f64(1.0 / rate_hz);
         let join = std::thread::Builder::new().name("irland-camera".into()).spawn(move || {
             let mut pacer = crate::time::Pacer::new(period);
-            while !stop_t.load(Ordering::Relaxed) {
-                let before = Instant::now();
-                let result = camera.read_frame(before.duration_since(origin).as_secs_f64());
-                let after = Instant::now();
-                stats_t.polls.fetch_add(1, Ordering::Relaxed);
-                let event = match result {
-                    Ok(mut frame) => {
-                        let mid = before + (after - before) / 2;
-                        frame.t_sample_s = mid.duration_since(origin).as_secs_f64();
-                        CameraEvent::Frame(frame)
-                    }
-                    Err(e) => {
-                        stats_t.errors.fetch_add(1, Ordering::Relaxed);
-                        CameraEvent::Error(e.to_string())
-                    }
-                };
-                match tx.try_send(event) {
-                    Ok(()) => {}
-                    Err(mpsc::error::TrySendError::Full(_)) => {
-                        stats_t.dropped.fetch_add(1, Ordering::Relaxed);
-                    }
-                    Err(mpsc::error::TrySendError::Closed(_)) => break,
-                }
+            let now_s = || origin.elapsed().as_secs_f64();
+            while !stop_t.load(Ordering::Relaxed) && poll_once(&mut camera, now_s, &stats_t, &tx) {
                 pacer.wait();
             }
         })?;
@@ -88,6 +107,43 @@ impl CameraThread {
         if let Some(j) = self.join.take() {
             let _ = j.join();
         }
+    }
+}
+
+/// A camera polled by a tokio task on tokio's clock; [`CameraTask::stop`] ends it.
+pub struct CameraTask {
+    /// Poll, error and drop counters.
+    pub stats: Arc<CameraStats>,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl CameraTask {
+    /// Starts polling `camera` at `rate_hz` on the current runtime; times are seconds
+    /// since `origin`. Only for sources whose reads never block.
+    pub fn spawn<C>(mut camera: C, rate_hz: f64, origin: tokio::time::Instant, tx: mpsc::Sender<CameraEvent>) -> Self
+    where
+        C: IrCamera + Send + 'static,
+    {
+        let stats = Arc::new(CameraStats::default());
+        let stats_t = stats.clone();
+        let period = Duration::from_secs_f64(1.0 / rate_hz);
+        let task = tokio::spawn(async move {
+            let mut ticker = tokio::time::interval(period);
+            ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            let now_s = || origin.elapsed().as_secs_f64();
+            loop {
+                ticker.tick().await;
+                if !poll_once(&mut camera, now_s, &stats_t, &tx) {
+                    break;
+                }
+            }
+        });
+        CameraTask { stats, task }
+    }
+
+    /// Ends the task.
+    pub fn stop(self) {
+        self.task.abort();
     }
 }
 
