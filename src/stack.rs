@@ -126,11 +126,17 @@ impl FlightStack {
         self.controller.hover_thrust()
     }
 
-    /// Applies new tunables at this safe point (between two steps).
+    /// Applies new tunables at this safe point (between two steps), to every stage; the
+    /// states (integrators, filters, the mission) carry on. Destructured, so that a new
+    /// section cannot be forgotten here.
     pub fn set_config(&mut self, cfg: StackConfig) {
-        self.estimator = Estimator::new(cfg.estimator);
-        self.mission.set_config(cfg.mission);
-        self.controller.cfg = cfg.control;
+        let StackConfig { estimator, motion, mission, control, pan_tilt, safety } = cfg;
+        self.estimator = Estimator::new(estimator);
+        self.motion.set_config(motion);
+        self.mission.set_config(mission);
+        self.controller.set_config(control);
+        self.pan_tilt.set_config(pan_tilt);
+        self.clamp.set_config(safety);
         self.cfg = cfg;
     }
 

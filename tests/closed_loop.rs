@@ -2,6 +2,7 @@
 //! the failsafes.
 
 use irland::config::Config;
+use irland::groundstation::ToControl;
 use irland::mission::State;
 use irland::sim::flight::{run_flight, FlightOptions};
 use irland::sim::montecarlo;
@@ -73,4 +74,66 @@ fn paper_mode_flies_the_same_world() {
     cfg.control = irland::control::ControlConfig::paper();
     let ok = (1..=4).filter(|&seed| run_flight(&s, &cfg, seed, FlightOptions::default()).success).count();
     assert!(ok >= 2, "paper mode landed {ok}/4");
+}
+
+/// A parameter change as the ground-station link hands it to the loop.
+fn param(cfg: &Config, changes: &[(&'static str, f64)]) -> ToControl {
+    let mut t = cfg.tunables().unwrap();
+    for (name, value) in changes {
+        t.set(name, *value).unwrap();
+    }
+    let (param, value) = *changes.last().unwrap();
+    ToControl::Tunables { stack: Box::new(t.stack), param, value, note: format!("param {param} = {value}") }
+}
+
+#[test]
+fn gains_set_in_flight_are_flown() {
+    let s = Scenario::built_in("circle-cw").unwrap();
+    let cfg = Config::default();
+    let opts = |requests| FlightOptions { record: true, requests, ..Default::default() };
+    let base = run_flight(&s, &cfg, 2, opts(Vec::new()));
+    let zero = [("PID_XY_P", 0.0), ("PID_XY_I", 0.0), ("PID_XY_D", 0.0), ("PID_XY_DD", 0.0)];
+    let tuned = run_flight(&s, &cfg, 2, opts(vec![(7.0, param(&cfg, &zero))]));
+    let split = base.log.iter().position(|r| r.t_s >= 7.0).unwrap();
+    let sticks =
+        |log: &[irland::sim::flight::LogRow]| log.iter().map(|r| (r.pitch, r.roll, r.thrust)).collect::<Vec<_>>();
+    assert_eq!(sticks(&base.log[..split]), sticks(&tuned.log[..split]), "identical before the change");
+    assert_eq!(base.log[split].state, "tracking");
+    // After the change the horizontal sticks no longer follow the position error.
+    let differs = base.log[split..split + 250]
+        .iter()
+        .zip(&tuned.log[split..])
+        .filter(|(a, b)| (a.pitch, a.roll) != (b.pitch, b.roll))
+        .count();
+    assert!(differs > 200, "only {differs} of 250 steps changed their sticks");
+    let err = |log: &[irland::sim::flight::LogRow]| {
+        let n = log.len() as f64;
+        (log.iter().map(|r| (r.true_x_m - r.set_x_m).powi(2) + (r.true_y_m - r.set_y_m).powi(2)).sum::<f64>() / n)
+            .sqrt()
+    };
+    let window = |log: &[irland::sim::flight::LogRow]| {
+        log.iter().filter(|r| r.t_s >= 8.0 && r.t_s < 11.0 && r.set_x_m.is_finite()).cloned().collect::<Vec<_>>()
+    };
+    let (e_base, e_tuned) = (err(&window(&base.log)), err(&window(&tuned.log)));
+    assert!(e_tuned > 2.0 * e_base, "horizontal RMS {:.1} cm → {:.1} cm", e_base * 100.0, e_tuned * 100.0);
+}
+
+#[test]
+fn safety_and_pan_tilt_limits_set_in_flight_take_effect() {
+    let s = Scenario::built_in("circle-ccw").unwrap();
+    let mut cfg = Config::default();
+    let t = 7.0;
+    let mut stack = cfg.stack();
+    stack.safety.max_tilt_deg = 2.0;
+    stack.pan_tilt.pan_limit_deg = 3.0;
+    let request = ToControl::Tunables { stack: Box::new(stack), param: "none", value: 0.0, note: "limits".into() };
+    cfg.mission.auto_approach_s = -1.0;
+    let r = run_flight(&s, &cfg, 3, FlightOptions { record: true, max_time_s: 12.0, requests: vec![(t, request)] });
+    let after: Vec<_> = r.log.iter().filter(|row| row.t_s > t + 0.5).collect();
+    assert!(!after.is_empty());
+    // 2° of tilt is 80 stick units.
+    assert!(after.iter().all(|row| row.pitch.abs() <= 80 && row.roll.abs() <= 80), "tilt limit applied");
+    let before: Vec<_> = r.log.iter().filter(|row| row.t_s > 5.0 && row.t_s < t).collect();
+    assert!(before.iter().any(|row| row.pitch.abs() > 80 || row.roll.abs() > 80), "the limit is binding");
+    assert!(after.iter().all(|row| row.pan_rad.abs() <= 3.5f64.to_radians()), "pan limit applied");
 }

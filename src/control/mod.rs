@@ -132,7 +132,7 @@ pub struct ControlInput {
 /// Converts the mission's flight request into stick commands.
 #[derive(Debug, Clone)]
 pub struct FlightController {
-    pub cfg: ControlConfig,
+    cfg: ControlConfig,
     pid_x: Pid,
     pid_y: Pid,
     pid_z: Pid,
@@ -156,6 +156,17 @@ impl FlightController {
 
     pub fn hover_thrust(&self) -> f64 {
         self.hover.value()
+    }
+
+    /// New tunables in flight: the PIDs take the new gains and keep their integrators and
+    /// derivative state, the hover estimate keeps what it learnt.
+    pub fn set_config(&mut self, cfg: ControlConfig) {
+        self.pid_x.gains = cfg.xy;
+        self.pid_y.gains = cfg.xy;
+        self.pid_z.gains = cfg.z;
+        self.pid_yaw.gains = cfg.yaw;
+        self.hover.set_config(cfg.hover);
+        self.cfg = cfg;
     }
 
     /// Resets integrators and the hover estimate (motors off).

@@ -48,6 +48,14 @@ impl PanTiltController {
         self.command
     }
 
+    /// New gain and limits; the current command is kept, within the new limits.
+    pub fn set_config(&mut self, cfg: PanTiltConfig) {
+        self.cfg = cfg;
+        let p = cfg.pan_limit_deg.to_radians();
+        self.command.0 = self.command.0.clamp(-p, p);
+        self.command.1 = self.command.1.clamp(cfg.tilt_min_deg.to_radians(), cfg.tilt_max_deg.to_radians());
+    }
+
     /// Updates from the pattern's image offset from the principal point, as angles
     /// (right and down positive), measured at servo angles `measured`.
     pub fn step(&mut self, offset_rad: Option<(f64, f64)>, measured: (f64, f64), now_s: f64) -> (f64, f64) {

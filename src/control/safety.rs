@@ -93,6 +93,11 @@ impl CommandClamp {
         out
     }
 
+    /// New limits, applied from the next command on.
+    pub fn set_config(&mut self, cfg: SafetyConfig) {
+        self.cfg = cfg;
+    }
+
     /// Forgets the previous command (after motors off or a hand-over).
     pub fn reset(&mut self) {
         self.last = None;

@@ -36,6 +36,12 @@ impl HoverThrust {
         self.value
     }
 
+    /// New limits and rate; the estimate learnt so far is kept (within the new limits).
+    pub fn set_config(&mut self, cfg: HoverThrustConfig) {
+        self.cfg = cfg;
+        self.value = self.value.clamp(cfg.min, cfg.max);
+    }
+
     /// Adapts on the height error (desired − actual, metres). `adapt` is false while the
     /// UAV sits on the deck or lands, where the error says nothing about the battery.
     pub fn step(&mut self, height_error_m: f64, adapt: bool, now_s: f64) -> f64 {

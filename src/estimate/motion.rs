@@ -106,6 +106,11 @@ impl MotionFilter {
         self.rejected_in_row = 0;
     }
 
+    /// New noise settings; the state is kept.
+    pub fn set_config(&mut self, cfg: MotionFilterConfig) {
+        self.cfg = cfg;
+    }
+
     pub fn initialised(&self) -> bool {
         self.axes.is_some()
     }

@@ -16,21 +16,25 @@ use crate::config::Config;
 use crate::control_loop::{CameraInput, ControlLoop, LoopConfig, LoopInput, TelemetryInput};
 use crate::daemon::devices;
 use crate::estimate::geometry::wrap_angle;
+use crate::groundstation::ToControl;
 use crate::mission::{State, Transition};
 
 /// The IMU_CALCDATA frame needs ~18 ms on the wire at 57600 baud.
 const TELEMETRY_DELAY_S: f64 = 0.02;
 
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct FlightOptions {
     pub max_time_s: f64,
     /// Keep a log row per control step.
     pub record: bool,
+    /// Ground-station requests handed to the loop at the first step at or after their
+    /// time, as the daemon's link would hand them over.
+    pub requests: Vec<(f64, ToControl)>,
 }
 
 impl Default for FlightOptions {
     fn default() -> Self {
-        FlightOptions { max_time_s: 120.0, record: false }
+        FlightOptions { max_time_s: 120.0, record: false, requests: Vec::new() }
     }
 }
 
@@ -49,6 +53,8 @@ pub struct LogRow {
     pub set_x_m: f64,
     pub set_y_m: f64,
     pub set_z_m: f64,
+    pub pitch: i16,
+    pub roll: i16,
     pub thrust: i16,
     pub pan_rad: f64,
     pub tilt_rad: f64,
@@ -103,6 +109,8 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
     let mut telemetry = AutopilotTelemetry::default();
     let mut request = (AutopilotRequest::Release, 0.0);
     let mut measured = (0.0, 0.0);
+    let mut pending: std::collections::VecDeque<(f64, ToControl)> = opts.requests.iter().cloned().collect();
+    pending.make_contiguous().sort_by(|a, b| a.0.total_cmp(&b.0));
 
     let mut result = FlightResult {
         seed,
@@ -166,13 +174,17 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
                 Ok(f) => CameraInput::Frame(f),
                 Err(_) => CameraInput::Error,
             };
+            let mut requests = Vec::new();
+            while pending.front().is_some_and(|(t, _)| *t <= now) {
+                requests.extend(pending.pop_front().map(|(_, r)| r));
+            }
             let out = control.step(LoopInput {
                 now_s: now,
                 camera,
                 telemetry: TelemetryInput::from(&telemetry),
                 servo_rad: measured,
                 servo_errors: 0,
-                requests: Vec::new(),
+                requests,
             });
             let frame = out.frame;
             let out = out.stack;
@@ -199,9 +211,9 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
             if opts.record {
                 let est = out.estimate.as_ref().ok().map(|e| e.position_m);
                 let sp = out.setpoint;
-                let thrust = match out.request {
-                    AutopilotRequest::Sticks(c) => c.thrust,
-                    _ => 0,
+                let sticks = match out.request {
+                    AutopilotRequest::Sticks(c) => c,
+                    _ => Default::default(),
                 };
                 result.log.push(LogRow {
                     t_s: now,
@@ -216,7 +228,9 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
                     set_x_m: sp.map_or(f64::NAN, |p| p.x),
                     set_y_m: sp.map_or(f64::NAN, |p| p.y),
                     set_z_m: sp.map_or(f64::NAN, |p| p.z),
-                    thrust,
+                    pitch: sticks.pitch,
+                    roll: sticks.roll,
+                    thrust: sticks.thrust,
                     pan_rad: frame.pan_rad,
                     tilt_rad: frame.tilt_rad,
                 });
@@ -289,31 +303,11 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
     result
 }
 
-/// Writes a flight's log rows as CSV.
+/// Writes a flight's log rows as CSV (the columns are [`LogRow`]'s fields).
 pub fn write_log(path: &std::path::Path, rows: &[LogRow]) -> std::io::Result<()> {
-    use std::io::Write;
-    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
-    writeln!(f, "t_s,state,true_x_m,true_y_m,true_z_m,true_yaw_rad,est_x_m,est_y_m,est_z_m,set_x_m,set_y_m,set_z_m,thrust,pan_rad,tilt_rad")?;
+    let mut w = csv::Writer::from_path(path)?;
     for r in rows {
-        writeln!(
-            f,
-            "{:.4},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{},{:.4},{:.4}",
-            r.t_s,
-            r.state,
-            r.true_x_m,
-            r.true_y_m,
-            r.true_z_m,
-            r.true_yaw_rad,
-            r.est_x_m,
-            r.est_y_m,
-            r.est_z_m,
-            r.set_x_m,
-            r.set_y_m,
-            r.set_z_m,
-            r.thrust,
-            r.pan_rad,
-            r.tilt_rad
-        )?;
+        w.serialize(r).map_err(std::io::Error::other)?;
     }
-    f.flush()
+    w.flush()
 }
