@@ -13,6 +13,7 @@ use crate::estimate::motion::MotionFilterConfig;
 use crate::estimate::EstimatorConfig;
 use crate::groundstation::params::Tunables;
 use crate::groundstation::GroundstationConfig;
+use crate::invalid::InvalidValue;
 use crate::mission::MissionConfig;
 use crate::stack::StackConfig;
 
@@ -275,18 +276,21 @@ pub enum ConfigError {
     Invalid { path: String, line: Option<usize>, key: String, message: String },
 }
 
-/// Line (1-based) of `section.key` in a TOML text, if written there.
+/// Line (1-based) of the dotted key `section.key` in a TOML text, from the parser's
+/// spans; `None` when the text does not write that key (a default or an override).
 pub fn line_of(text: &str, dotted: &str) -> Option<usize> {
-    let (section, key) = dotted.rsplit_once('.').unwrap_or(("", dotted));
-    let mut current = String::new();
-    for (i, line) in text.lines().enumerate() {
-        let t = line.trim();
-        if let Some(h) = t.strip_prefix('[').and_then(|h| h.strip_suffix(']')) {
-            current = h.trim().to_string();
-            continue;
+    let doc = toml::de::DeTable::parse(text).ok()?;
+    let mut table = doc.get_ref();
+    let mut parts = dotted.split('.').peekable();
+    while let Some(part) = parts.next() {
+        let (key, value) = table.iter().find(|(k, _)| k.get_ref().as_ref() == part)?;
+        if parts.peek().is_none() {
+            let start = key.span().start;
+            return Some(text[..start].matches('\n').count() + 1);
         }
-        if current == section && t.split('=').next().is_some_and(|k| k.trim() == key) {
-            return Some(i + 1);
+        match value.get_ref() {
+            toml::de::DeValue::Table(t) => table = t,
+            _ => return None,
         }
     }
     None
@@ -333,11 +337,11 @@ impl Config {
             cfg = Config::deserialize(toml::Value::Table(table))
                 .map_err(|e| ConfigError::Override { arg: overrides.join(" "), message: e.to_string() })?;
         }
-        cfg.validate().map_err(|(key, message)| ConfigError::Invalid {
+        cfg.validate().map_err(|e| ConfigError::Invalid {
             path: path.into(),
-            line: line_of(text, &key),
-            key,
-            message,
+            line: line_of(text, &e.key),
+            key: e.key,
+            message: e.message,
         })?;
         Ok(cfg)
     }
@@ -367,9 +371,27 @@ impl Config {
         Ok(t)
     }
 
+    /// This config with the stack sections and the GCS-loss settings taken from
+    /// `tunables`: what the run actually flies once the parameter file is applied.
+    pub fn with_tunables(&self, tunables: &Tunables) -> Config {
+        let s = tunables.stack;
+        let mut cfg = Config {
+            estimator: s.estimator,
+            motion: s.motion,
+            mission: s.mission,
+            control: s.control,
+            pan_tilt: s.pan_tilt,
+            safety: s.safety,
+            ..self.clone()
+        };
+        cfg.groundstation.loss_timeout_s = tunables.gcs_loss_timeout_s;
+        cfg.groundstation.loss_action = tunables.gcs_loss_action;
+        cfg
+    }
+
     /// Semantic checks; the error names the key.
-    pub fn validate(&self) -> Result<(), (String, String)> {
-        let bad = |k: &str, m: String| Err((k.to_string(), m));
+    pub fn validate(&self) -> Result<(), InvalidValue> {
+        let bad = |k: &str, m: String| Err(InvalidValue::new(k, m));
         if !(1.0..=1000.0).contains(&self.camera.rate_hz) {
             return bad("camera.rate_hz", format!("{} Hz is outside 1–1000", self.camera.rate_hz));
         }
@@ -430,10 +452,7 @@ impl Config {
                 return bad("sim.scenario", e.to_string());
             }
         }
-        self.stack().validate().map_err(|m| {
-            let key = m.split_whitespace().next().unwrap_or("").trim_end_matches(':').to_string();
-            (key, m)
-        })
+        self.stack().validate()
     }
 
     /// Any backend is simulated.
@@ -508,6 +527,24 @@ mod tests {
         assert_eq!(c.camera.backend, CameraBackend::Udp, "an unquoted word is a string");
         let e = Config::parse("", "x.toml", &["camera.nope=1".into()]).unwrap_err().to_string();
         assert!(e.contains("nope"), "{e}");
+    }
+
+    #[test]
+    fn lines_come_from_the_parser_not_from_guessing() {
+        let text =
+            "# x = 1\n[control]\nlatency_s = 0.01\n\n[control.xy]\nkp = 1.0 # kp = 2\n[mission]\n  tracking_x_m=1.5\n";
+        assert_eq!(line_of(text, "control.latency_s"), Some(3));
+        assert_eq!(line_of(text, "control.xy.kp"), Some(6));
+        assert_eq!(line_of(text, "mission.tracking_x_m"), Some(8));
+        assert_eq!(line_of(text, "mission.landing_x_m"), None);
+        assert_eq!(line_of("[mission]\ntracking_x_m = 1.0\n[other]\nx = 1", "other.tracking_x_m"), None);
+        let e = Config::parse(
+            "[control.xy]\nkp = 1.0\nki = 0.0\nkd = -1.0\ni_limit = 1.0\nout_limit = 2.0\n",
+            "g.toml",
+            &[],
+        )
+        .unwrap_err();
+        assert!(matches!(&e, ConfigError::Invalid { key, line: Some(4), .. } if key == "control.xy.kd"), "{e}");
     }
 
     #[test]

@@ -14,6 +14,7 @@ pub mod control_loop;
 pub mod daemon;
 pub mod estimate;
 pub mod groundstation;
+pub mod invalid;
 pub mod mission;
 pub mod record;
 pub mod sim;

@@ -13,6 +13,7 @@ use crate::control::safety::{CommandClamp, SafetyConfig};
 use crate::control::{ControlConfig, ControlInput, FlightController};
 use crate::estimate::motion::{frame_acceleration, MotionFilter, MotionFilterConfig, MotionState, TurnRateFilter};
 use crate::estimate::{Estimate, EstimateError, Estimator, EstimatorConfig, Observation};
+use crate::invalid::InvalidValue;
 use crate::mission::{Command, Flight, Mission, MissionConfig, MissionInput, Refusal, State, Transition};
 
 /// Everything the stack is tuned by.
@@ -28,16 +29,22 @@ pub struct StackConfig {
 }
 
 impl StackConfig {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidValue> {
         self.mission.validate()?;
         self.control.validate()?;
         self.safety.validate()?;
         let e = &self.estimator;
         if !(e.camera.focal_px > 100.0 && e.camera.focal_px.is_finite()) {
-            return Err(format!("estimator.camera.focal_px = {} is not a plausible focal length", e.camera.focal_px));
+            return Err(InvalidValue::new(
+                "estimator.camera.focal_px",
+                format!("{} is not a plausible focal length", e.camera.focal_px),
+            ));
         }
-        if !(e.pixel_sigma_px > 0.0 && e.max_chi2 > 0.0) {
-            return Err("estimator.pixel_sigma_px and estimator.max_chi2 must be positive".into());
+        if e.pixel_sigma_px.is_nan() || e.pixel_sigma_px <= 0.0 {
+            return Err(InvalidValue::new("estimator.pixel_sigma_px", "must be positive"));
+        }
+        if e.max_chi2.is_nan() || e.max_chi2 <= 0.0 {
+            return Err(InvalidValue::new("estimator.max_chi2", "must be positive"));
         }
         Ok(())
     }

@@ -12,14 +12,21 @@ use anyhow::Context;
 use crate::estimate::{Estimator, EstimatorConfig, Method};
 use crate::record::frames::{is_header, parse_line};
 
+/// Output columns: `t_s,valid,x_m,y_m,z_m,yaw_rad,confidence`. `valid` is 1 when the
+/// estimator produced a pose from the frame (at least three spots identified as LEDs,
+/// the fit within its χ² gate), 0 otherwise with the pose columns empty. `confidence` is
+/// the paper's score, 0–100, of how well the spots fit the pattern's shape.
 #[derive(Debug, clap::Args)]
 pub struct EstimateArgs {
+    /// Raw-frame CSV: `t_s,x1,y1,s1,…,x4,y4,s4` then optional `pan_rad,tilt_rad,roll_rad,
+    /// pitch_rad`; an empty slot is `1023,1023,15`.
     #[arg(long)]
     pub input: PathBuf,
     /// Output CSV (standard output if absent).
     #[arg(long)]
     pub output: Option<PathBuf>,
-    #[arg(long, value_enum, default_value_t = Method::Refined)]
+    /// `refined` (P3P + Gauss–Newton with the IMU prior) or `paper` (the closed form).
+    #[arg(long, default_value_t = Method::Refined)]
     pub estimator: Method,
 }
 

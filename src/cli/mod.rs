@@ -5,6 +5,7 @@ pub mod estimate;
 pub mod gcs;
 pub mod hil;
 pub mod plot;
+pub mod replay;
 pub mod run;
 pub mod sim;
 
@@ -31,6 +32,9 @@ pub enum Command {
     Sim(sim::SimArgs),
     /// Run the pose estimator over recorded raw frames.
     Estimate(estimate::EstimateArgs),
+    /// Re-fly a recorded run through the control loop; exit 0 when the recorded commands
+    /// are reproduced, 1 on a divergence, 2 when the log cannot be read.
+    Replay(replay::ReplayArgs),
     /// Draw a flight log (the paper's Fig. 10).
     Plot(plot::PlotArgs),
     /// A small ground station: status, commands and parameters over MAVLink.

@@ -20,8 +20,8 @@ pub struct SimArgs {
     pub flights: usize,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// `paper` also flies the paper's pure feedback (no feed-forward).
-    #[arg(long, value_enum, default_value_t = Method::Refined)]
+    /// `refined` or `paper`; `paper` also flies the paper's pure feedback (no feed-forward).
+    #[arg(long, default_value_t = Method::Refined)]
     pub estimator: Method,
     /// Write the summary as JSON.
     #[arg(long)]

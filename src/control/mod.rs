@@ -1,10 +1,10 @@
 //! Controllers: position PIDs (roll/pitch with a second-derivative term), a height PID
 //! around the adaptive hover thrust, a yaw PID keeping the nose on the pattern, the
-//! pan/tilt loop, setpoint ramps, and the one safety clamp.
+//! pan/tilt loop and the one safety clamp. (The setpoint ramps belong to the mission,
+//! which plans the path; the controllers only follow it.)
 
 pub mod pan_tilt;
 pub mod pid;
-pub mod ramp;
 pub mod safety;
 pub mod thrust;
 
@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::estimate::geometry::wrap_angle;
 use crate::estimate::motion::{frame_acceleration, MotionState};
+use crate::invalid::InvalidValue;
 use crate::mission::Flight;
 use pid::{Pid, PidGains};
 use safety::STICK_PER_DEG;
@@ -99,15 +100,15 @@ impl ControlConfig {
         }
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidValue> {
         for (k, g) in [("xy", &self.xy), ("z", &self.z), ("yaw", &self.yaw)] {
-            g.validate().map_err(|e| format!("control.{k}: {e}"))?;
+            g.validate().map_err(|(field, e)| InvalidValue::new(format!("control.{k}.{field}"), e))?;
         }
         if !(0.0..=0.5).contains(&self.latency_s) {
-            return Err("control.latency_s must be within 0–0.5".into());
+            return Err(InvalidValue::new("control.latency_s", "must be within 0–0.5"));
         }
         if !(self.hover.min < self.hover.initial && self.hover.initial < self.hover.max) {
-            return Err("control.hover: need min < initial < max".into());
+            return Err(InvalidValue::new("control.hover.initial", "need min < initial < max"));
         }
         Ok(())
     }

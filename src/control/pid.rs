@@ -23,13 +23,22 @@ pub struct PidGains {
 }
 
 impl PidGains {
-    pub fn validate(&self) -> Result<(), String> {
-        let all = [self.kp, self.ki, self.kd, self.kdd, self.i_limit, self.out_limit, self.d_filter_s];
-        if all.iter().any(|g| !g.is_finite() || *g < 0.0) {
-            return Err("gains and limits must be finite and not negative".into());
+    /// Checks the gains; the error names the field.
+    pub fn validate(&self) -> Result<(), (&'static str, &'static str)> {
+        let all = [
+            ("kp", self.kp),
+            ("ki", self.ki),
+            ("kd", self.kd),
+            ("kdd", self.kdd),
+            ("i_limit", self.i_limit),
+            ("out_limit", self.out_limit),
+            ("d_filter_s", self.d_filter_s),
+        ];
+        if let Some((field, _)) = all.iter().find(|(_, g)| !g.is_finite() || *g < 0.0) {
+            return Err((field, "gains and limits must be finite and not negative"));
         }
         if self.out_limit == 0.0 {
-            return Err("out_limit must be positive".into());
+            return Err(("out_limit", "must be positive"));
         }
         Ok(())
     }

@@ -3,6 +3,8 @@
 use irland_hal::asctec::codec::{ctrl, CtrlInput};
 use serde::{Deserialize, Serialize};
 
+use crate::invalid::InvalidValue;
+
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SafetyConfig {
@@ -30,18 +32,24 @@ impl Default for SafetyConfig {
 }
 
 impl SafetyConfig {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidValue> {
         if !(0.0..=45.0).contains(&self.max_tilt_deg) {
-            return Err(format!("safety.max_tilt_deg = {} must be within 0–45", self.max_tilt_deg));
+            return Err(InvalidValue::new("safety.max_tilt_deg", format!("{} must be within 0–45", self.max_tilt_deg)));
         }
         if !(0..=1700).contains(&self.max_yaw_stick) {
-            return Err("safety.max_yaw_stick must be within 0–1700 (±2047 is the motor gesture)".into());
+            return Err(InvalidValue::new(
+                "safety.max_yaw_stick",
+                "must be within 0–1700 (±2047 is the motor gesture)",
+            ));
         }
         if !(0..=4095).contains(&self.max_thrust_stick) {
-            return Err("safety.max_thrust_stick must be within 0–4095".into());
+            return Err(InvalidValue::new("safety.max_thrust_stick", "must be within 0–4095"));
         }
-        if !(self.max_thrust_rate_per_s > 0.0 && self.max_tilt_rate_dps > 0.0) {
-            return Err("safety rate limits must be positive".into());
+        if self.max_thrust_rate_per_s.is_nan() || self.max_thrust_rate_per_s <= 0.0 {
+            return Err(InvalidValue::new("safety.max_thrust_rate_per_s", "must be positive"));
+        }
+        if self.max_tilt_rate_dps.is_nan() || self.max_tilt_rate_dps <= 0.0 {
+            return Err(InvalidValue::new("safety.max_tilt_rate_dps", "must be positive"));
         }
         Ok(())
     }

@@ -29,8 +29,13 @@ use crate::sim::world::{Devices as SimDevices, World, WorldParams};
 pub enum DeviceError {
     #[error("{what} {path} does not exist{hint}")]
     Missing { what: &'static str, path: String, hint: &'static str },
-    #[error("cannot open {what} {path}: {message}")]
-    Open { what: &'static str, path: String, message: String },
+    #[error("cannot open {what} {path}: {source}")]
+    Open {
+        what: &'static str,
+        path: String,
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
     #[error("cannot start a thread: {0}")]
     Thread(#[from] std::io::Error),
 }
@@ -141,7 +146,7 @@ fn feedback(cfg: &Config, sim: Option<&SimDevices>) -> Result<Box<dyn AngleFeedb
             let bus = linux_embedded_hal::I2cdev::new(&cfg.servos.ads1115_i2c_path).map_err(|e| DeviceError::Open {
                 what: "ADS1115 bus",
                 path: p.clone(),
-                message: e.to_string(),
+                source: e.into(),
             })?;
             let pot = |c: &crate::config::ServoCalibrationConfig| PotCalibration {
                 volts_at_neutral: c.pot_volts_at_neutral,
@@ -149,7 +154,7 @@ fn feedback(cfg: &Config, sim: Option<&SimDevices>) -> Result<Box<dyn AngleFeedb
             };
             Box::new(
                 Ads1115Feedback::new(bus, pot(&cfg.servos.pan), pot(&cfg.servos.tilt))
-                    .map_err(|e| DeviceError::Open { what: "ADS1115", path: p, message: e.to_string() })?,
+                    .map_err(|e| DeviceError::Open { what: "ADS1115", path: p, source: e.into() })?,
             )
         }
     })
@@ -162,7 +167,7 @@ pub fn open(cfg: &Config, origin: Instant) -> Result<Opened, DeviceError> {
         let scenario = Scenario::load(&cfg.sim.scenario).map_err(|e| DeviceError::Open {
             what: "scenario",
             path: cfg.sim.scenario.clone(),
-            message: e.to_string(),
+            source: e.into(),
         })?;
         let (world, devices) =
             World::new(&scenario, WorldParams::default(), cfg.estimator.camera, cfg.mission, cfg.sim.seed);
@@ -182,7 +187,7 @@ pub fn open(cfg: &Config, origin: Instant) -> Result<Opened, DeviceError> {
             let err = |e: irland_hal::servo::ServoError| DeviceError::Open {
                 what: "PWM",
                 path: cfg.servos.sysfs_root.display().to_string(),
-                message: e.to_string(),
+                source: e.into(),
             };
             let pair = servo_pair(
                 cfg,
@@ -199,7 +204,7 @@ pub fn open(cfg: &Config, origin: Instant) -> Result<Opened, DeviceError> {
             let err = |e: irland_hal::servo::ServoError| DeviceError::Open {
                 what: "PWM",
                 path: "rppal".into(),
-                message: e.to_string(),
+                source: e.into(),
             };
             let pan = RppalPwm::open(cfg.servos.pan_channel as u8, neutral(&cfg.servos.pan)).map_err(err)?;
             let tilt = RppalPwm::open(cfg.servos.tilt_channel as u8, neutral(&cfg.servos.tilt)).map_err(err)?;
@@ -216,7 +221,7 @@ pub fn open(cfg: &Config, origin: Instant) -> Result<Opened, DeviceError> {
             let cam = open_linux(&path, cfg.sensitivity(), flips).map_err(|e| DeviceError::Open {
                 what: "I²C bus",
                 path,
-                message: e.to_string(),
+                source: e.into(),
             })?;
             CameraPoller::Thread(CameraThread::spawn(cam, rate, origin.into_std(), tx)?)
         }
@@ -229,7 +234,7 @@ pub fn open(cfg: &Config, origin: Instant) -> Result<Opened, DeviceError> {
             let cam = ReplayCamera::open(&path).map_err(|e| DeviceError::Open {
                 what: "replay file",
                 path: path.display().to_string(),
-                message: e.to_string(),
+                source: e.into(),
             })?;
             CameraPoller::Task(CameraTask::spawn(cam, rate, origin, tx))
         }
@@ -237,7 +242,7 @@ pub fn open(cfg: &Config, origin: Instant) -> Result<Opened, DeviceError> {
             let cam = UdpCamera::bind(&cfg.camera.udp_listen).map_err(|e| DeviceError::Open {
                 what: "UDP socket",
                 path: cfg.camera.udp_listen.clone(),
-                message: e.to_string(),
+                source: e.into(),
             })?;
             CameraPoller::Task(CameraTask::spawn(cam, rate, origin, tx))
         }

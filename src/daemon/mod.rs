@@ -169,6 +169,7 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Res
     let recorder = match &cfg.record.dir {
         Some(d) => {
             let r = Recorder::create(d, cfg.record.max_total_mb * 1024 * 1024)?;
+            r.write_config(&cfg.with_tunables(&tunables))?;
             tracing::info!(dir = %r.dir().display(), "recording");
             Some((
                 r.dir().to_path_buf(),

@@ -26,12 +26,39 @@ use p3p::PoseCandidate;
 use refine::Problem;
 
 /// Which estimator runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Method {
     Paper,
     #[default]
     Refined,
+}
+
+impl Method {
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Paper => "paper",
+            Method::Refined => "refined",
+        }
+    }
+}
+
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "paper" => Ok(Method::Paper),
+            "refined" => Ok(Method::Refined),
+            _ => Err(format!("{s:?} is not an estimator: paper or refined")),
+        }
+    }
 }
 
 /// Estimator settings (config section `[estimator]`).

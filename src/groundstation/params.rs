@@ -199,7 +199,7 @@ impl Tunables {
         }
         let mut next = *self;
         (p.set)(&mut next, value);
-        next.stack.validate().map_err(|reason| SetError::Inconsistent { name: p.name, value, reason })?;
+        next.stack.validate().map_err(|e| SetError::Inconsistent { name: p.name, value, reason: e.to_string() })?;
         *self = next;
         Ok(index)
     }

@@ -4,7 +4,11 @@
 //! Pure and synchronous: `step(input) -> output`, time passed in. Every transition
 //! carries its reason; the daemon and the simulator log them.
 
+pub mod ramp;
+
 use nalgebra::Vector3;
+
+use crate::invalid::InvalidValue;
 use serde::{Deserialize, Serialize};
 
 /// Mission states (the paper's, plus the failure handling).
@@ -211,7 +215,7 @@ impl MissionConfig {
         self.landing_position() + Vector3::new(0.0, 0.0, self.approach_height_m)
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidValue> {
         let positive = [
             ("landing_x_m", self.landing_x_m),
             ("tracking_x_m", self.tracking_x_m),
@@ -224,14 +228,20 @@ impl MissionConfig {
         ];
         for (k, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("mission.{k} must be positive (got {v})"));
+                return Err(InvalidValue::new(format!("mission.{k}"), format!("must be positive (got {v})")));
             }
         }
         if self.tracking_x_m > 2.5 {
-            return Err(format!("mission.tracking_x_m = {} is beyond the camera's 2.5 m range", self.tracking_x_m));
+            return Err(InvalidValue::new(
+                "mission.tracking_x_m",
+                format!("{} is beyond the camera's 2.5 m range", self.tracking_x_m),
+            ));
         }
         if self.tracking_x_m <= self.landing_x_m {
-            return Err("mission.tracking_x_m must be farther from the pattern than mission.landing_x_m".into());
+            return Err(InvalidValue::new(
+                "mission.tracking_x_m",
+                "must be farther from the pattern than mission.landing_x_m",
+            ));
         }
         Ok(())
     }
@@ -290,7 +300,7 @@ pub struct Mission {
     cfg: MissionConfig,
     state: State,
     entered_s: f64,
-    ramp: Option<crate::control::ramp::SetpointRamp>,
+    ramp: Option<ramp::SetpointRamp>,
     hold: Vector3<f64>,
     reached_since: Option<f64>,
     last_seen_s: Option<f64>,
@@ -362,8 +372,7 @@ impl Mission {
     }
 
     fn start_ramp(&mut self, from: Vector3<f64>, to: Vector3<f64>) {
-        self.ramp =
-            Some(crate::control::ramp::SetpointRamp::new(from, to, self.cfg.ramp_speed_mps, self.cfg.ramp_accel_mps2));
+        self.ramp = Some(ramp::SetpointRamp::new(from, to, self.cfg.ramp_speed_mps, self.cfg.ramp_accel_mps2));
     }
 
     /// True once `pos` has stayed within tolerance of `goal` for `dwell_s`.

@@ -1,14 +1,17 @@
 //! The flight recorder: every control step appended to CSV and flushed at least every
 //! 100 ms, so a `kill -9` loses at most that; readers skip a torn last line.
 //!
-//! A run writes two files into its own folder: `frames.csv` (the camera columns in the
-//! `irland estimate` input format, replayable with `camera.backend = "replay"`) and
-//! `flight.csv` (estimate, setpoint, command, telemetry, state and events per step).
+//! A run writes four files into its own folder: `frames.csv` (the camera columns in the
+//! `irland estimate` input format, replayable with `camera.backend = "replay"`),
+//! `flight.csv` (estimate, setpoint, command, telemetry, state and events per step),
+//! `inputs.csv` (everything the control loop consumed, for `irland replay`) and
+//! `config.toml` (the effective config the run flew).
 //! Oldest run folders are deleted when the total exceeds the configured cap.
 
 pub mod frames;
 pub mod inputs;
 pub mod plot;
+pub mod replay;
 pub mod writer;
 
 use std::fs::{self, File};
@@ -188,6 +191,12 @@ impl Recorder {
 
     pub fn dir(&self) -> &Path {
         &self.dir
+    }
+
+    /// Writes the effective config of the run (what `irland replay` re-flies with).
+    pub fn write_config(&self, cfg: &crate::config::Config) -> std::io::Result<()> {
+        let text = toml::to_string(cfg).map_err(std::io::Error::other)?;
+        fs::write(self.dir.join(replay::CONFIG_FILE), text)
     }
 
     pub fn append(&mut self, r: &StepRecord) -> std::io::Result<()> {

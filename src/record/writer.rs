@@ -10,12 +10,16 @@ use super::{Recorder, StepRecord};
 
 /// Records the channel holds: four seconds at 250 Hz, far more than a disk hiccup.
 const QUEUE_RECORDS: usize = 1024;
+/// Longest a full queue is waited for before records are dropped.
+pub const FULL_WAIT: Duration = Duration::from_millis(5);
 
 pub struct RecorderThread {
     tx: Option<SyncSender<StepRecord>>,
     join: Option<JoinHandle<()>>,
     /// Records dropped because the queue was full (the disk stalled).
     pub dropped: u64,
+    /// The last record was dropped: do not wait for the next.
+    behind: bool,
 }
 
 impl RecorderThread {
@@ -24,28 +28,50 @@ impl RecorderThread {
         let join = std::thread::Builder::new()
             .name("irland-recorder".into())
             .spawn(move || write_records(recorder, rx, flush_interval))?;
-        Ok(RecorderThread { tx: Some(tx), join: Some(join), dropped: 0 })
+        Ok(RecorderThread { tx: Some(tx), join: Some(join), dropped: 0, behind: false })
     }
 
-    /// Queues a record; never blocks. After a write error the thread has stopped and
-    /// records are discarded (the error was logged once).
+    /// Queues a record. A full queue (the disk stalled, or a loop running faster than
+    /// real time) is waited for once, at most [`FULL_WAIT`]; while the recorder stays
+    /// behind, records are dropped at once and counted, so a dead disk never slows the
+    /// loop. After a write error the thread has stopped and records are discarded (the
+    /// error was logged once).
     pub fn record(&mut self, r: StepRecord) {
         let Some(tx) = &self.tx else { return };
-        match tx.try_send(r) {
-            Ok(()) => {}
-            Err(TrySendError::Full(_)) => {
-                if self.dropped.is_multiple_of(1000) {
-                    tracing::warn!(dropped = self.dropped + 1, "flight recorder behind: records dropped");
+        let mut r = r;
+        let deadline = (!self.behind).then(|| Instant::now() + FULL_WAIT);
+        loop {
+            match tx.try_send(r) {
+                Ok(()) => {
+                    self.behind = false;
+                    return;
                 }
-                self.dropped += 1;
+                Err(TrySendError::Full(back)) if deadline.is_some_and(|d| Instant::now() < d) => {
+                    r = back;
+                    std::thread::yield_now();
+                }
+                Err(TrySendError::Full(_)) => {
+                    if self.dropped.is_multiple_of(1000) {
+                        tracing::warn!(dropped = self.dropped + 1, "flight recorder behind: records dropped");
+                    }
+                    self.dropped += 1;
+                    self.behind = true;
+                    return;
+                }
+                Err(TrySendError::Disconnected(_)) => {
+                    self.tx = None;
+                    return;
+                }
             }
-            Err(TrySendError::Disconnected(_)) => self.tx = None,
         }
     }
 
     /// Writes what is queued, flushes and stops the thread.
     pub fn finish(mut self) {
         self.tx = None;
+        if self.dropped > 0 {
+            tracing::warn!(dropped = self.dropped, "flight recorder: records were dropped; the run cannot be replayed");
+        }
         if let Some(j) = self.join.take() {
             let _ = j.join();
         }
