@@ -182,7 +182,11 @@ pub struct AutopilotConfig {
     pub backend: AutopilotBackend,
     pub port: String,
     pub baud: u32,
+    /// Keep-alive and telemetry-poll tick.
     pub command_rate_hz: f64,
+    /// Commands made from fresh camera frames go out at once, at most this often (the
+    /// serial budget: docs/performance.md).
+    pub max_command_rate_hz: f64,
 }
 
 impl Default for AutopilotConfig {
@@ -192,6 +196,7 @@ impl Default for AutopilotConfig {
             port: "/dev/serial0".into(),
             baud: 57600,
             command_rate_hz: 50.0,
+            max_command_rate_hz: 250.0,
         }
     }
 }
@@ -434,6 +439,21 @@ impl Config {
         }
         if !(1.0..=200.0).contains(&self.autopilot.command_rate_hz) {
             return bad("autopilot.command_rate_hz", format!("{} Hz is outside 1–200", self.autopilot.command_rate_hz));
+        }
+        let c = &self.autopilot;
+        if !(c.max_command_rate_hz >= c.command_rate_hz && c.max_command_rate_hz <= 500.0) {
+            return bad(
+                "autopilot.max_command_rate_hz",
+                format!("{} Hz must be within autopilot.command_rate_hz – 500", c.max_command_rate_hz),
+            );
+        }
+        // 17 bytes a command, ten bits a byte; 10 % of the line kept for the polls.
+        let line_hz = c.baud as f64 / 10.0 / 17.0 * 0.9;
+        if c.max_command_rate_hz > line_hz {
+            return bad(
+                "autopilot.max_command_rate_hz",
+                format!("{} Hz exceeds what {} baud carries ({line_hz:.0} Hz)", c.max_command_rate_hz, c.baud),
+            );
         }
         if ![9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600].contains(&self.autopilot.baud) {
             return bad("autopilot.baud", format!("{} is not a standard baud rate", self.autopilot.baud));

@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use irland_hal::asctec::codec::{ctrl, CtrlInput};
 use irland_hal::asctec::emulator::{serve, EmulatorConfig, EmulatorCore};
-use irland_hal::asctec::link::{run, LinkConfig};
+use irland_hal::asctec::link::{run, LinkConfig, Requested};
 use irland_hal::asctec::{AutopilotRequest, AutopilotTelemetry};
 use tokio::sync::watch;
 use tokio::time::Instant;
@@ -39,7 +39,7 @@ async fn commands_flow_at_the_configured_rate_and_survive_unplugging() {
     let core = Arc::new(Mutex::new(EmulatorCore::new(EmulatorConfig::default(), 1)));
     core.lock().unwrap().vehicle.battery_v = 11.9;
     let plugs: Plugs = Arc::default();
-    let (req_tx, req_rx) = watch::channel((AutopilotRequest::Release, 0.0));
+    let (req_tx, req_rx) = watch::channel(Requested::default());
     let (tel_tx, mut tel_rx) = watch::channel(AutopilotTelemetry::default());
     let (sd_tx, sd_rx) = watch::channel(false);
     let cfg = LinkConfig { reconnect_backoff_s: 0.1, ..LinkConfig::default() };
@@ -51,7 +51,11 @@ async fn commands_flow_at_the_configured_rate_and_survive_unplugging() {
         tokio::spawn(async move {
             loop {
                 let c = CtrlInput { pitch: 10, roll: -10, yaw: 0, thrust: 2100, ctrl: ctrl::ALL_AXES };
-                let _ = req_tx.send((AutopilotRequest::Sticks(c), origin.elapsed().as_secs_f64()));
+                let _ = req_tx.send(Requested {
+                    request: AutopilotRequest::Sticks(c),
+                    made_s: origin.elapsed().as_secs_f64(),
+                    sample_s: None,
+                });
                 tokio::time::sleep(Duration::from_millis(4)).await;
             }
         })
@@ -94,14 +98,20 @@ async fn a_stalled_control_loop_releases_control_and_a_silent_autopilot_is_repor
     let origin = Instant::now();
     let core = Arc::new(Mutex::new(EmulatorCore::new(EmulatorConfig::default(), 2)));
     let plugs: Plugs = Arc::default();
-    let (req_tx, req_rx) = watch::channel((AutopilotRequest::Release, 0.0));
+    let (req_tx, req_rx) = watch::channel(Requested::default());
     let (tel_tx, tel_rx) = watch::channel(AutopilotTelemetry::default());
     let (sd_tx, sd_rx) = watch::channel(false);
     let link =
         tokio::spawn(run(connector(core.clone(), plugs, origin), LinkConfig::default(), req_rx, tel_tx, sd_rx, origin));
     // One request, then nothing: after 0.1 s the link must stop forwarding it.
     let c = CtrlInput { thrust: 2500, ctrl: ctrl::ALL_AXES, ..CtrlInput::default() };
-    req_tx.send((AutopilotRequest::Sticks(c), origin.elapsed().as_secs_f64())).unwrap();
+    req_tx
+        .send(Requested {
+            request: AutopilotRequest::Sticks(c),
+            made_s: origin.elapsed().as_secs_f64(),
+            sample_s: None,
+        })
+        .unwrap();
     tokio::time::sleep(Duration::from_millis(60)).await;
     assert_eq!(core.lock().unwrap().last_command().unwrap().thrust, 2500);
     tokio::time::sleep(Duration::from_millis(250)).await;

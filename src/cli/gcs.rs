@@ -98,8 +98,9 @@ async fn console(args: &GcsArgs) -> anyhow::Result<()> {
         println!("{cmd:?}: accepted");
         Ok(())
     } else {
-        // Texts were cleared before the command: the latest one is the vehicle's reason.
-        let why = c.texts.back().cloned();
+        // Texts were cleared before the command: the vehicle's reason is the latest
+        // refusal among them (a failsafe text may arrive in between), else the latest text.
+        let why = c.texts.iter().rev().find(|t| t.contains(" refused: ")).or(c.texts.back()).cloned();
         anyhow::bail!("{cmd:?}: {result:?}{}", why.map(|w| format!(" ({w})")).unwrap_or_default())
     }
 }

@@ -97,7 +97,12 @@ pub struct Opened {
 
 /// The autopilot link's settings from `[autopilot]`.
 pub fn link_config(cfg: &Config) -> LinkConfig {
-    LinkConfig { command_rate_hz: cfg.autopilot.command_rate_hz, ..LinkConfig::default() }
+    LinkConfig {
+        command_rate_hz: cfg.autopilot.command_rate_hz,
+        max_command_rate_hz: cfg.autopilot.max_command_rate_hz,
+        baud: cfg.autopilot.baud,
+        ..LinkConfig::default()
+    }
 }
 
 /// The PixArt driver on the simulated world's register-level emulator, set up from

@@ -68,12 +68,16 @@ pub fn cpu_seconds() -> Option<f64> {
 pub struct Performance {
     /// Frame sample time → command request, p50 / p99, ms.
     pub latency_ms: Option<(f64, f64)>,
+    /// Frame sample time → last byte of the command on the wire, p50 / p99, ms.
+    pub sample_to_wire_ms: Option<(f64, f64)>,
     /// Interval between camera polls, p50 / p99, ms.
     pub poll_interval_ms: Option<(f64, f64)>,
     pub resident_mb: Option<f64>,
     /// CPU time over wall time, % of one core.
     pub cpu_percent: Option<f64>,
     pub frames: u64,
+    /// Stick commands written to the autopilot per second, on average.
+    pub commands_per_s: f64,
 }
 
 impl std::fmt::Display for Performance {
@@ -81,9 +85,12 @@ impl std::fmt::Display for Performance {
         let pair = |p: Option<(f64, f64)>| p.map_or("–".into(), |(a, b)| format!("p50 {a:.2} ms, p99 {b:.2} ms"));
         write!(
             f,
-            "{} frames; sample → command request {}; camera poll interval {}; resident {}; CPU {}",
+            "{} frames; {:.0} commands/s; sample → command request {}; sample → command on the wire {}; \
+             camera poll interval {}; resident {}; CPU {}",
             self.frames,
+            self.commands_per_s,
             pair(self.latency_ms),
+            pair(self.sample_to_wire_ms),
             pair(self.poll_interval_ms),
             self.resident_mb.map_or("–".into(), |m| format!("{m:.1} MB")),
             self.cpu_percent.map_or("–".into(), |c| format!("{c:.1} % of a core")),

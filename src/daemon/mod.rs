@@ -66,6 +66,7 @@ struct ControlTask {
     camera_stale: Duration,
     origin: Instant,
     latency: metrics::Histogram,
+    sample_to_wire: metrics::Histogram,
     poll_interval: metrics::Histogram,
 }
 
@@ -77,6 +78,7 @@ impl ControlTask {
         let mut status = Status::default();
         let mut last_poll_s: Option<f64> = None;
         let mut step: u64 = 0;
+        let mut fresh_commands_seen = 0;
         let exit = loop {
             let event = tokio::select! {
                 biased;
@@ -112,7 +114,17 @@ impl ControlTask {
             let input_record = self.recorder.as_ref().map(|_| InputRecord::new(step, &input));
             step += 1;
             let out = self.control.step(input);
-            self.dev.autopilot.request(out.request, now);
+            let fresh_sample = match camera {
+                CameraInput::Frame(f) if !f.repeated => Some(f.t_sample_s),
+                _ => None,
+            };
+            self.dev.autopilot.request(out.request, now, fresh_sample);
+            if tel.fresh_commands != fresh_commands_seen {
+                fresh_commands_seen = tel.fresh_commands;
+                if let Some(s) = tel.sample_to_wire_s {
+                    self.sample_to_wire.add(s);
+                }
+            }
             if let CameraInput::Frame(f) = camera {
                 self.latency.add(self.origin.elapsed().as_secs_f64() - f.t_sample_s);
                 if let Some(t) = last_poll_s {
@@ -188,6 +200,7 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Res
         camera_stale: Duration::from_millis(cfg.daemon.camera_stale_ms),
         origin,
         latency: metrics::Histogram::default(),
+        sample_to_wire: metrics::Histogram::default(),
         poll_interval: metrics::Histogram::default(),
     };
     let (stop_tx, stop_rx) = watch::channel(false);
@@ -202,7 +215,7 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Res
         }
     };
     let (task, exit) = ended.map_err(|e| anyhow::anyhow!("control task failed: {e}"))?;
-    let ControlTask { control, mut dev, gcs, recorder, latency, poll_interval, .. } = task;
+    let ControlTask { control, mut dev, gcs, recorder, latency, sample_to_wire, poll_interval, .. } = task;
     let final_state = control.state();
     if let Some(link) = gcs {
         let c = link.stop().await;
@@ -220,7 +233,8 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Res
     if final_state.airborne() {
         tracing::warn!("stopping in flight: serial control released to the RC pilot");
     }
-    dev.autopilot.request(AutopilotRequest::Release, origin.elapsed().as_secs_f64());
+    let commands_per_s = dev.autopilot.telemetry().commands_sent as f64 / origin.elapsed().as_secs_f64().max(1e-9);
+    dev.autopilot.request(AutopilotRequest::Release, origin.elapsed().as_secs_f64(), None);
     tokio::time::sleep(Duration::from_millis(60)).await;
     dev.autopilot.stop().await;
     dev.servos.stop().await;
@@ -240,10 +254,12 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Res
     let both = |h: &metrics::Histogram| h.quantile_ms(0.5).zip(h.quantile_ms(0.99));
     let performance = metrics::Performance {
         latency_ms: both(&latency),
+        sample_to_wire_ms: both(&sample_to_wire),
         poll_interval_ms: both(&poll_interval),
         resident_mb: metrics::resident_mb(),
         cpu_percent: metrics::cpu_seconds().zip(cpu_start).map(|(b, a)| 100.0 * (b - a) / wall.max(1e-9)),
         frames: latency.count(),
+        commands_per_s,
     };
     tracing::info!("{performance}");
     Ok(RunReport {

@@ -4,7 +4,7 @@
 
 use bytes::BytesMut;
 use irland_hal::asctec::codec::{encode_ctrl_input, encode_poll, VehicleDecoder};
-use irland_hal::asctec::link::{apply, CommandScheduler};
+use irland_hal::asctec::link::{apply, CommandPacer, CommandScheduler, LinkConfig};
 use irland_hal::asctec::{AutopilotRequest, AutopilotTelemetry};
 use irland_hal::camera::IrCamera;
 use serde::Serialize;
@@ -88,6 +88,57 @@ fn phase_index(s: State) -> Option<usize> {
     }
 }
 
+/// The autopilot link as the link task runs it (commands from fresh frames at once,
+/// keep-alives and polls on the tick), with the emulator's replies delayed by their time
+/// on the wire.
+#[derive(Default)]
+struct LinkModel {
+    scheduler: CommandScheduler,
+    pacer: CommandPacer,
+    request: (AutopilotRequest, f64),
+    cmd_tick: u32,
+    rx_queue: std::collections::VecDeque<(f64, BytesMut)>,
+}
+
+impl LinkModel {
+    fn request(&mut self, request: AutopilotRequest, now_s: f64, sample_s: Option<f64>) {
+        self.request = (request, now_s);
+        self.pacer.requested(sample_s);
+    }
+
+    /// Sends what is due at `now_s`; `tick` is a keep-alive and poll tick.
+    fn service(
+        &mut self,
+        now_s: f64,
+        tick: bool,
+        telemetry: &AutopilotTelemetry,
+        devices: &super::world::Devices,
+        link: &LinkConfig,
+    ) {
+        let fresh_due = self.pacer.due_s(link).is_some_and(|t| t <= now_s);
+        let send = fresh_due || (tick && self.pacer.keepalive_due(now_s, link));
+        let mut core = devices.autopilot.lock().unwrap_or_else(|e| e.into_inner());
+        let mut out = BytesMut::new();
+        if send {
+            let flying = telemetry.ll_status.map(|s| s.flying != 0);
+            let (req, t) = self.request;
+            let cmd = self.scheduler.next(req, now_s - t, flying, link, now_s);
+            out.extend_from_slice(&core.receive(&encode_ctrl_input(&cmd), now_s));
+            self.pacer.sent(now_s, link);
+        }
+        if tick {
+            let mask = link.poll_mask(self.cmd_tick);
+            if mask != 0 {
+                out.extend_from_slice(&core.receive(&encode_poll(mask), now_s));
+            }
+            self.cmd_tick += 1;
+        }
+        if !out.is_empty() {
+            self.rx_queue.push_back((now_s + TELEMETRY_DELAY_S, out));
+        }
+    }
+}
+
 /// Flies one mission and judges it. The stack and the devices are set up from `cfg`
 /// as the daemon would set them up; the take-off starts automatically.
 pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOptions) -> FlightResult {
@@ -102,12 +153,10 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
     let loop_cfg = LoopConfig { exit_after_landing: false, max_run_s: 0.0, ..LoopConfig::from(&cfg.daemon) };
     let mut control = ControlLoop::new(stack_cfg, loop_cfg);
     let link = devices::link_config(&cfg);
-    let mut scheduler = CommandScheduler::default();
+    let mut wire = LinkModel::default();
     let mut decoder = VehicleDecoder::default();
-    let mut rx_queue: std::collections::VecDeque<(f64, BytesMut)> = Default::default();
     let mut rx = BytesMut::new();
     let mut telemetry = AutopilotTelemetry::default();
-    let mut request = (AutopilotRequest::Release, 0.0);
     let mut measured = (0.0, 0.0);
     let mut pending: std::collections::VecDeque<(f64, ToControl)> = opts.requests.iter().cloned().collect();
     pending.make_contiguous().sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -128,7 +177,6 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
     let poll_every = (1.0 / cfg.camera.rate_hz / PHYSICS_DT_S).round().max(1.0) as u64;
     let cmd_every = (1.0 / link.command_rate_hz / PHYSICS_DT_S).round() as u64;
     let mut tick: u64 = 0;
-    let mut cmd_tick: u32 = 0;
     let mut contacts_seen = 0;
     let mut was_airborne = false;
     let fail = |r: &mut FlightResult, state: State, why: String| {
@@ -142,22 +190,9 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
         tick += 1;
         let now = world.now_s;
 
-        if tick.is_multiple_of(cmd_every) {
-            let flying = telemetry.ll_status.map(|s| s.flying != 0);
-            let cmd = scheduler.next(request.0, now - request.1, flying, &link, now);
-            let mut core = devices.autopilot.lock().unwrap_or_else(|e| e.into_inner());
-            let mut out = core.receive(&encode_ctrl_input(&cmd), now);
-            let mask = link.poll_mask(cmd_tick);
-            if mask != 0 {
-                out.extend_from_slice(&core.receive(&encode_poll(mask), now));
-            }
-            cmd_tick += 1;
-            if !out.is_empty() {
-                rx_queue.push_back((now + TELEMETRY_DELAY_S, out));
-            }
-        }
-        while rx_queue.front().is_some_and(|(t, _)| *t <= now) {
-            let (_, bytes) = rx_queue.pop_front().expect("checked");
+        wire.service(now, tick.is_multiple_of(cmd_every), &telemetry, &devices, &link);
+        while wire.rx_queue.front().is_some_and(|(t, _)| *t <= now) {
+            let (_, bytes) = wire.rx_queue.pop_front().expect("checked");
             rx.extend_from_slice(&bytes);
             while let Some(m) = decoder.decode(&mut rx) {
                 apply(&mut telemetry, m, now);
@@ -188,7 +223,12 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
             });
             let frame = out.frame;
             let out = out.stack;
-            request = (out.request, now);
+            let frame_sample = match camera {
+                CameraInput::Frame(f) if !f.repeated => Some(f.t_sample_s),
+                _ => None,
+            };
+            wire.request(out.request, now, frame_sample);
+            wire.service(now, false, &telemetry, &devices, &link);
             let _ = servos.command(out.pan_tilt_rad.0, out.pan_tilt_rad.1, now);
             world.carrier_fast = out.state == State::Tracking;
             if let Some(t) = &out.transition {
@@ -295,10 +335,9 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
     for _ in 0..cmd_every {
         world.step(&devices);
     }
-    let t = world.now_s;
-    let cmd = scheduler.next(request.0, t - request.1, telemetry.ll_status.map(|s| s.flying != 0), &link, t);
-    let mut core = devices.autopilot.lock().unwrap_or_else(|e| e.into_inner());
-    core.receive(&encode_ctrl_input(&cmd), t);
+    wire.pacer = Default::default();
+    wire.service(world.now_s, true, &telemetry, &devices, &link);
+    let core = devices.autopilot.lock().unwrap_or_else(|e| e.into_inner());
     result.final_command = core.last_command();
     result
 }

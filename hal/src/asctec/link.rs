@@ -1,9 +1,13 @@
-//! The host side of the autopilot link: a task that sends stick commands at a fixed rate,
-//! polls telemetry on a schedule, runs the motor gesture, and reconnects after I/O errors.
+//! The host side of the autopilot link: a task that sends a stick command as soon as a
+//! fresh camera frame has produced it (at most `max_command_rate_hz`), re-sends the latest
+//! as a keep-alive on a fixed tick when none went out, polls telemetry on that tick, runs
+//! the motor gesture, and reconnects after I/O errors.
 //!
-//! Link budget at 57600 baud 8N1 (5760 B/s): a 17-byte CTRL_INPUT takes 3.0 ms, so 50 Hz
-//! commands use 850 B/s; polling LL_STATUS (27 B) + IMU_CALCDATA (103 B) at 25 Hz returns
-//! 3250 B/s, RC_DATA (44 B) at 5 Hz another 220 B/s: 75 % of the return direction.
+//! Link budget at 57600 baud 8N1 (5760 B/s each way): a 17-byte CTRL_INPUT takes 3.0 ms.
+//! Out: commands at the 250 Hz cap use 4250 B/s, polls (6 B) at 30 Hz 180 B/s — 77 % at
+//! most; at the sensor's ~200 Hz of fresh frames 62 %. Back: LL_STATUS (27 B) +
+//! IMU_CALCDATA (103 B) at 25 Hz return 3250 B/s, RC_DATA (44 B) at 5 Hz another
+//! 220 B/s: 60 % of the return direction.
 
 use futures::{SinkExt, StreamExt};
 use tokio::io::{AsyncRead, AsyncWrite};
@@ -22,7 +26,13 @@ pub const YAW_CLAMP: i16 = 1700;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LinkConfig {
+    /// Keep-alive and poll tick: the latest command is re-sent at this rate when no fresh
+    /// one went out in between.
     pub command_rate_hz: f64,
+    /// Commands made from fresh camera frames go out at once, at most this often.
+    pub max_command_rate_hz: f64,
+    /// Line speed, for the wire-time model of the latency figure.
+    pub baud: u32,
     /// Poll LL_STATUS + IMU_CALCDATA every n-th command tick.
     pub status_poll_every: u32,
     /// Poll RC_DATA every n-th command tick.
@@ -40,6 +50,8 @@ impl Default for LinkConfig {
     fn default() -> Self {
         LinkConfig {
             command_rate_hz: 50.0,
+            max_command_rate_hz: 250.0,
+            baud: 57600,
             status_poll_every: 2,
             rc_poll_every: 10,
             gesture_timeout_s: 2.0,
@@ -61,6 +73,74 @@ impl LinkConfig {
             mask |= poll::RC_DATA;
         }
         mask
+    }
+}
+
+/// When commands go out: at once for a request made from a fresh camera frame, as long as
+/// commands average at most `max_command_rate_hz` (a token bucket of two, so that frames
+/// arriving a little early are not held back), otherwise as a keep-alive on the command
+/// tick. Sans-IO, shared by the link task and the simulator's link model.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct CommandPacer {
+    last_sent_s: Option<f64>,
+    /// Commands that may go out at once, at `last_sent_s`.
+    tokens: f64,
+    /// Sample time of the frame behind the request waiting to go out.
+    pending: Option<f64>,
+    last_sample_s: Option<f64>,
+}
+
+/// Commands the pacer lets out back to back.
+const COMMAND_BURST: f64 = 2.0;
+
+impl CommandPacer {
+    /// A new request; `sample_s` is the sample time of the camera frame it was made from
+    /// (`None`: not from a fresh frame, it waits for the tick).
+    pub fn requested(&mut self, sample_s: Option<f64>) {
+        if sample_s.is_some() && sample_s != self.last_sample_s {
+            self.pending = sample_s;
+            self.last_sample_s = sample_s;
+        }
+    }
+
+    /// When the waiting request may go out, if one waits.
+    pub fn due_s(&self, cfg: &LinkConfig) -> Option<f64> {
+        self.pending?;
+        Some(self.last_sent_s.map_or(f64::NEG_INFINITY, |t| t + (1.0 - self.tokens).max(0.0) / cfg.max_command_rate_hz))
+    }
+
+    fn tokens_at(&self, now_s: f64, cfg: &LinkConfig) -> f64 {
+        self.last_sent_s.map_or(COMMAND_BURST, |t| {
+            (self.tokens + (now_s - t).max(0.0) * cfg.max_command_rate_hz).min(COMMAND_BURST)
+        })
+    }
+
+    /// On the command tick: true unless a command went out within the last ¾ period.
+    pub fn keepalive_due(&self, now_s: f64, cfg: &LinkConfig) -> bool {
+        self.last_sent_s.is_none_or(|t| now_s - t >= 0.75 / cfg.command_rate_hz)
+    }
+
+    /// A command went out at `now_s`; returns the sample time it answered, if any.
+    pub fn sent(&mut self, now_s: f64, cfg: &LinkConfig) -> Option<f64> {
+        self.tokens = (self.tokens_at(now_s, cfg) - 1.0).max(0.0);
+        self.last_sent_s = Some(now_s);
+        self.pending.take()
+    }
+}
+
+/// When the last byte of what is written to the UART leaves it: bytes queue behind each
+/// other at the line's byte time.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct WireClock {
+    free_at_s: f64,
+}
+
+impl WireClock {
+    /// `bytes` written at `now_s`; returns when their last byte is on the wire.
+    pub fn write(&mut self, now_s: f64, bytes: usize, baud: u32) -> f64 {
+        let byte_s = 10.0 / baud.max(1) as f64; // 8N1: ten bits a byte
+        self.free_at_s = self.free_at_s.max(now_s) + bytes as f64 * byte_s;
+        self.free_at_s
     }
 }
 
@@ -137,15 +217,24 @@ impl CommandScheduler {
 
 /// A running link task and its channels.
 pub struct LinkHandle {
-    requests: watch::Sender<(AutopilotRequest, f64)>,
+    requests: watch::Sender<Requested>,
     telemetry: watch::Receiver<AutopilotTelemetry>,
     shutdown: watch::Sender<bool>,
     task: tokio::task::JoinHandle<()>,
 }
 
+/// The latest request as the link task sees it.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Requested {
+    pub request: AutopilotRequest,
+    pub made_s: f64,
+    /// Sample time of the fresh frame it was made from.
+    pub sample_s: Option<f64>,
+}
+
 impl Autopilot for LinkHandle {
-    fn request(&self, request: AutopilotRequest, now_s: f64) {
-        let _ = self.requests.send((request, now_s));
+    fn request(&self, request: AutopilotRequest, now_s: f64, sample_s: Option<f64>) {
+        let _ = self.requests.send(Requested { request, made_s: now_s, sample_s });
     }
 
     fn telemetry(&self) -> AutopilotTelemetry {
@@ -168,7 +257,8 @@ where
     C: FnMut() -> Fut + Send + 'static,
     Fut: std::future::Future<Output = std::io::Result<S>> + Send + 'static,
 {
-    let (req_tx, req_rx) = watch::channel((AutopilotRequest::Release, 0.0));
+    let (req_tx, req_rx) =
+        watch::channel(Requested { request: AutopilotRequest::Release, made_s: 0.0, sample_s: None });
     let (tel_tx, tel_rx) = watch::channel(AutopilotTelemetry::default());
     let (sd_tx, sd_rx) = watch::channel(false);
     let task = tokio::spawn(run(connect, cfg, req_rx, tel_tx, sd_rx, origin));
@@ -180,7 +270,7 @@ where
 pub async fn run<S, C, Fut>(
     mut connect: C,
     cfg: LinkConfig,
-    mut requests: watch::Receiver<(AutopilotRequest, f64)>,
+    mut requests: watch::Receiver<Requested>,
     telemetry: watch::Sender<AutopilotTelemetry>,
     mut shutdown: watch::Receiver<bool>,
     origin: Instant,
@@ -217,28 +307,44 @@ pub async fn run<S, C, Fut>(
             t.connected = true;
             t.reconnects = reconnects;
         });
+        let mut pacer = CommandPacer::default();
+        let mut wire = WireClock::default();
         let failed: std::io::Result<()> = loop {
+            let due = pacer.due_s(&cfg).map(|t| origin + Duration::from_secs_f64(t.max(0.0)));
             tokio::select! {
                 _ = ticker.tick() => {
                     let t = now_s();
-                    let (req, req_t) = *requests.borrow_and_update();
-                    let flying = telemetry.borrow().ll_status.map(|s| s.flying != 0);
-                    let cmd = scheduler.next(req, t - req_t, flying, &cfg, t);
-                    if let Err(e) = framed.send(HostMessage::Ctrl(cmd)).await { break Err(e); }
+                    if pacer.keepalive_due(t, &cfg) {
+                        if let Err(e) = send_command(&mut framed, &mut scheduler, &mut pacer, &mut wire, &requests, &telemetry, &cfg, t).await {
+                            break Err(e);
+                        }
+                    }
                     let mask = cfg.poll_mask(tick);
                     if mask != 0 {
                         if let Err(e) = framed.send(HostMessage::Poll(mask)).await { break Err(e); }
+                        wire.write(t, super::codec::encode_poll(mask).len(), cfg.baud);
                     }
                     tick = tick.wrapping_add(1);
                     let stats = framed.codec().decoder.stats;
                     let lost = t - last_rx_s > cfg.telemetry_timeout_s;
                     telemetry.send_modify(|tm| {
-                        tm.last_command = Some(cmd);
-                        tm.commands_sent += 1;
                         tm.decode = add(totals, stats);
                         tm.gestures_failed = scheduler.gestures_failed;
                         tm.link_ok = !lost;
                     });
+                }
+                changed = requests.changed() => {
+                    if changed.is_err() {
+                        // The control side is gone: the stale-request rule releases to the RC.
+                        std::future::pending::<()>().await;
+                    }
+                    pacer.requested(requests.borrow_and_update().sample_s);
+                }
+                _ = tokio::time::sleep_until(due.unwrap_or_else(Instant::now)), if due.is_some() => {
+                    let t = now_s();
+                    if let Err(e) = send_command(&mut framed, &mut scheduler, &mut pacer, &mut wire, &requests, &telemetry, &cfg, t).await {
+                        break Err(e);
+                    }
                 }
                 msg = framed.next() => match msg {
                     Some(Ok(m)) => {
@@ -277,6 +383,35 @@ pub async fn run<S, C, Fut>(
             _ = shutdown.changed() => return,
         }
     }
+}
+
+/// Sends the command for the latest request and books it in the telemetry.
+#[allow(clippy::too_many_arguments)]
+async fn send_command<S: AsyncRead + AsyncWrite + Unpin>(
+    framed: &mut Framed<S, HostCodec>,
+    scheduler: &mut CommandScheduler,
+    pacer: &mut CommandPacer,
+    wire: &mut WireClock,
+    requests: &watch::Receiver<Requested>,
+    telemetry: &watch::Sender<AutopilotTelemetry>,
+    cfg: &LinkConfig,
+    t: f64,
+) -> std::io::Result<()> {
+    let req = *requests.borrow();
+    let flying = telemetry.borrow().ll_status.map(|s| s.flying != 0);
+    let cmd = scheduler.next(req.request, t - req.made_s, flying, cfg, t);
+    framed.send(HostMessage::Ctrl(cmd)).await?;
+    let on_wire_s = wire.write(t, super::codec::CTRL_INPUT_LEN, cfg.baud);
+    let sample = pacer.sent(t, cfg);
+    telemetry.send_modify(|tm| {
+        tm.last_command = Some(cmd);
+        tm.commands_sent += 1;
+        if let Some(s) = sample {
+            tm.fresh_commands += 1;
+            tm.sample_to_wire_s = Some(on_wire_s - s);
+        }
+    });
+    Ok(())
 }
 
 fn add(a: DecodeStats, b: DecodeStats) -> DecodeStats {
@@ -337,6 +472,62 @@ impl AutopilotTelemetry {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Fresh requests at `rate_hz` for a second: commands sent, and the worst wait.
+    fn pace(rate_hz: f64) -> (u32, f64) {
+        let cfg = LinkConfig::default();
+        let mut p = CommandPacer::default();
+        let (mut sent, mut worst) = (0, 0.0f64);
+        let mut t = 0.0;
+        while t < 1.0 {
+            p.requested(Some(t));
+            // The link serves the request as soon as it is due (1 ms resolution here).
+            let due = p.due_s(&cfg).unwrap();
+            let at = (due.max(t) * 1000.0).ceil() / 1000.0;
+            if at < t + 1.0 / rate_hz {
+                worst = worst.max(at - t);
+                p.sent(at, &cfg);
+                sent += 1;
+            }
+            t += 1.0 / rate_hz;
+        }
+        (sent, worst)
+    }
+
+    #[test]
+    fn fresh_commands_go_out_at_once_within_the_rate_cap() {
+        let (sent, worst) = pace(200.0);
+        assert_eq!(sent, 200, "every fresh frame at the sensor's rate gets its command");
+        assert!(worst <= 0.001 + 1e-9, "none waits: {worst}");
+        let (sent, _) = pace(1000.0);
+        assert!((249..=252).contains(&sent), "capped at 250 Hz: {sent}");
+    }
+
+    #[test]
+    fn repeats_wait_for_the_keepalive_which_a_fresh_command_makes_unnecessary() {
+        let cfg = LinkConfig::default();
+        let mut p = CommandPacer::default();
+        assert!(p.keepalive_due(0.0, &cfg));
+        p.requested(None);
+        assert_eq!(p.due_s(&cfg), None, "a request from a repeated frame waits");
+        p.requested(Some(0.010));
+        assert!(p.due_s(&cfg).is_some());
+        assert_eq!(p.sent(0.011, &cfg), Some(0.010));
+        p.requested(Some(0.010));
+        assert_eq!(p.due_s(&cfg), None, "the same frame is answered once");
+        assert!(!p.keepalive_due(0.020, &cfg));
+        assert!(p.keepalive_due(0.011 + 0.016, &cfg));
+    }
+
+    #[test]
+    fn bytes_queue_on_the_wire() {
+        let mut w = WireClock::default();
+        let byte_s = 10.0 / 57600.0;
+        assert!((w.write(1.0, 17, 57600) - (1.0 + 17.0 * byte_s)).abs() < 1e-12);
+        // Written 1 ms later, behind the first command's remaining 2 ms.
+        assert!((w.write(1.001, 6, 57600) - (1.0 + 23.0 * byte_s)).abs() < 1e-12);
+        assert!((w.write(2.0, 1, 57600) - (2.0 + byte_s)).abs() < 1e-12);
+    }
 
     #[test]
     fn ordinary_commands_never_reach_the_gesture_yaw() {
