@@ -1,36 +1,12 @@
 //! Property tests of the estimator over the operating range, and its allocation-free
 //! per-frame path.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use irland::estimate::geometry::CameraModel;
 use irland::estimate::identify::Spot;
 use irland::estimate::{Estimator, EstimatorConfig, Method, Observation};
 use irland::sim::synthetic::{draw, OPERATING_HALF_ANGLE_DEG};
 use proptest::prelude::*;
 use rand::SeedableRng;
-
-/// Counts allocations made by the thread that enabled counting.
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-thread_local!(static COUNTING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) });
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.with(|c| c.get()) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 fn exact_observation(seed: u64, order: [usize; 4]) -> Option<(Observation, nalgebra::Vector3<f64>)> {
     let cam = CameraModel::default();
@@ -116,29 +92,30 @@ fn the_per_frame_path_does_not_allocate() {
     }
     for method in [Method::Refined, Method::Paper] {
         let est = Estimator::new(EstimatorConfig { method, ..EstimatorConfig::default() });
-        ALLOCATIONS.store(0, Ordering::Relaxed);
-        COUNTING.with(|c| c.set(true));
         let mut valid = 0;
-        for f in &frames {
-            valid += est.estimate(f).is_ok() as usize;
-        }
-        COUNTING.with(|c| c.set(false));
-        assert_eq!(ALLOCATIONS.load(Ordering::Relaxed), 0, "{method:?} allocated");
+        let info = allocation_counter::measure(|| {
+            for f in &frames {
+                valid += est.estimate(f).is_ok() as usize;
+            }
+        });
+        assert_eq!(info.count_total, 0, "{method:?} allocated");
         assert!(valid > 50, "{method:?}: only {valid} valid frames");
     }
 }
 
 #[test]
-fn the_flight_stack_step_allocates_only_on_state_changes() {
+fn the_control_loop_step_allocates_only_on_state_changes() {
+    use irland::control_loop::{CameraInput, ControlLoop, LoopConfig, LoopInput, TelemetryInput};
     use irland::estimate::geometry::{body_from_pattern, camera_from_body};
-    use irland::stack::{FlightStack, FrameInput, StackConfig, VehicleInput};
+    use irland::stack::StackConfig;
     let mut cfg = StackConfig::default();
     cfg.mission.auto_takeoff = true;
-    let mut stack = FlightStack::new(cfg);
+    let mut control =
+        ControlLoop::new(cfg, LoopConfig { exit_after_landing: false, max_run_s: 0.0, camera_stale_s: 0.04 });
     let cam = CameraModel::default();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
     use rand::RngExt;
-    let mut quiet_steps = 0;
+    let (mut quiet_steps, mut transition_allocations) = (0, 0);
     for i in 0..3000 {
         // A UAV holding the tracking position, camera level, facing the pattern.
         let centre = nalgebra::Vector3::new(1.2 + rng.random_range(-0.002..0.002), 0.0, 0.23);
@@ -149,24 +126,37 @@ fn the_flight_stack_step_allocates_only_on_state_changes() {
             slots[k] = Some(irland_hal::camera::Blob { u_px: p.x.round() as u16, v_px: p.y.round() as u16, size: 3 });
         }
         let t = i as f64 * 0.004;
-        let frame = FrameInput {
-            t_sample_s: t,
-            slots,
-            repeated: false,
-            pan_rad: 0.0,
-            tilt_rad: 0.19,
-            attitude_rad: Some((0.0, 0.0)),
-            imu_heading_rad: Some(0.0),
+        let input = LoopInput {
+            now_s: t,
+            camera: CameraInput::Frame(irland_hal::camera::IrFrame {
+                t_sample_s: t,
+                slots,
+                repeated: false,
+                mount_rad: Some((0.0, 0.19)),
+            }),
+            telemetry: TelemetryInput {
+                imu_t_s: t,
+                attitude_rad: Some((0.0, 0.0)),
+                heading_rad: Some(0.0),
+                flying: i > 10,
+                serial_switch_on: Some(true),
+                battery_v: Some(12.0),
+                link_ok: true,
+            },
+            servo_rad: (0.0, 0.19),
+            servo_errors: 0,
+            requests: Vec::new(),
         };
-        let vehicle = VehicleInput { flying: i > 10, serial_switch_on: true };
-        ALLOCATIONS.store(0, Ordering::Relaxed);
-        COUNTING.with(|c| c.set(true));
-        let out = stack.step(&frame, &vehicle, None, t);
-        COUNTING.with(|c| c.set(false));
-        if out.transition.is_none() {
-            assert_eq!(ALLOCATIONS.load(Ordering::Relaxed), 0, "step {i} in {} allocated", out.state);
+        let mut out = None;
+        let info = allocation_counter::measure(|| out = Some(control.step(input)));
+        let out = out.unwrap();
+        if out.stack.transition.is_none() {
+            assert_eq!(info.count_total, 0, "step {i} in {} allocated", out.stack.state);
             quiet_steps += 1;
+        } else {
+            transition_allocations += info.count_total;
         }
     }
     assert!(quiet_steps > 2900);
+    assert!(transition_allocations > 0, "the counter counts: a state change's reason is allocated");
 }

@@ -11,6 +11,8 @@
 //! Mocks are ordinary implementations of the same traits, so the flight stack runs
 //! unchanged against real devices, the simulator and tests.
 
+#![warn(missing_docs)]
+
 pub mod asctec;
 pub mod camera;
 pub mod servo;

@@ -16,6 +16,7 @@ pub struct Pacer {
 }
 
 impl Pacer {
+    /// A pacer whose first deadline is one `period` from now.
     pub fn new(period: Duration) -> Self {
         Pacer { period, deadline: Instant::now() }
     }

@@ -20,33 +20,49 @@ pub const FRAME_OVERHEAD: usize = 11;
 
 /// Packet descriptors of the structures decoded here.
 pub mod pd {
+    /// Low-level status.
     pub const LL_STATUS: u8 = 0x02;
+    /// Attitude, rates, accelerations and height.
     pub const IMU_CALCDATA: u8 = 0x03;
+    /// RC channels.
     pub const RC_DATA: u8 = 0x15;
+    /// GPS fix.
     pub const GPS_DATA: u8 = 0x23;
 }
 
 /// Poll request bits.
 pub mod poll {
+    /// Request LL_STATUS.
     pub const LL_STATUS: u16 = 0x0001;
+    /// Request IMU_CALCDATA.
     pub const IMU_CALCDATA: u16 = 0x0004;
+    /// Request RC_DATA.
     pub const RC_DATA: u16 = 0x0008;
+    /// Request GPS_DATA.
     pub const GPS_DATA: u16 = 0x0080;
 }
 
 /// CTRL_INPUT `ctrl` bits: which axes come from serial.
 pub mod ctrl {
+    /// Pitch from serial.
     pub const PITCH: i16 = 0x01;
+    /// Roll from serial.
     pub const ROLL: i16 = 0x02;
+    /// Yaw rate from serial.
     pub const YAW: i16 = 0x04;
+    /// Thrust from serial.
     pub const THRUST: i16 = 0x08;
+    /// All four axes.
     pub const ALL_AXES: i16 = 0x0F;
 }
 
 /// LL_STATUS flightMode bits.
 pub mod flight_mode {
+    /// The RC's serial switch allows serial control.
     pub const SERIAL_ENABLED: u16 = 0x20;
+    /// Serial commands are arriving and in use.
     pub const SERIAL_ACTIVE: u16 = 0x40;
+    /// The autopilot is in its emergency mode.
     pub const EMERGENCY: u16 = 0x80;
 }
 
@@ -66,6 +82,7 @@ pub const CRC_ASCTEC: crc::Algorithm<u16> = crc::Algorithm {
 
 static CRC: crc::Crc<u16> = crc::Crc::<u16>::new(&CRC_ASCTEC);
 
+/// The protocol's CRC-16 of a payload.
 pub fn crc16(payload: &[u8]) -> u16 {
     CRC.checksum(payload)
 }
@@ -75,11 +92,13 @@ pub fn crc16(payload: &[u8]) -> u16 {
 pub struct CtrlInput {
     /// −2047…2047; ±2047 ≈ ±51.2° attitude.
     pub pitch: i16,
+    /// −2047…2047; ±2047 ≈ ±51.2° attitude.
     pub roll: i16,
     /// −2047…2047: a yaw-rate command.
     pub yaw: i16,
     /// 0…4095 collective.
     pub thrust: i16,
+    /// Which axes the command sets ([`ctrl`] bits).
     pub ctrl: i16,
 }
 
@@ -95,12 +114,16 @@ impl CtrlInput {
 /// A message from the host to the autopilot.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum HostMessage {
+    /// A stick command.
     Ctrl(CtrlInput),
+    /// A telemetry poll ([`poll`] bits).
     Poll(u16),
 }
 
+/// Length of an encoded CTRL_INPUT.
 pub const CTRL_INPUT_LEN: usize = 17;
 
+/// The bytes of a CTRL_INPUT.
 pub fn encode_ctrl_input(c: &CtrlInput) -> [u8; CTRL_INPUT_LEN] {
     let mut out = [0u8; CTRL_INPUT_LEN];
     out[..5].copy_from_slice(b">*>di");
@@ -110,12 +133,14 @@ pub fn encode_ctrl_input(c: &CtrlInput) -> [u8; CTRL_INPUT_LEN] {
     out
 }
 
+/// The bytes of a poll request.
 pub fn encode_poll(mask: u16) -> [u8; 6] {
     let m = mask.to_le_bytes();
     [b'>', b'*', b'>', b'p', m[0], m[1]]
 }
 
 impl HostMessage {
+    /// Appends the message's bytes.
     pub fn encode_into(&self, dst: &mut BytesMut) {
         match self {
             HostMessage::Ctrl(c) => dst.put_slice(&encode_ctrl_input(c)),
@@ -127,15 +152,25 @@ impl HostMessage {
 /// LL_STATUS (PD 0x02).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct LlStatus {
+    /// Main battery, mV.
     pub battery_voltage_1_mv: i16,
+    /// Second battery input, mV.
     pub battery_voltage_2_mv: i16,
+    /// Status word.
     pub status: i16,
+    /// Low-level loop cycles per second.
     pub cpu_load: i16,
+    /// Compass in use.
     pub compass_enabled: u8,
+    /// CTRL_INPUT frames whose checksum failed.
     pub chksum_error: u8,
+    /// Motors running with thrust.
     pub flying: u8,
+    /// Motors spinning.
     pub motors_on: u8,
+    /// [`flight_mode`] bits.
     pub flight_mode: u16,
+    /// Seconds since power-up.
     pub up_time: i16,
 }
 
@@ -144,36 +179,48 @@ pub struct LlStatus {
 pub struct ImuCalcData {
     /// Pitch ("nick"), 1/1000 degree.
     pub angle_nick_mdeg: i32,
+    /// Roll, 1/1000 degree.
     pub angle_roll_mdeg: i32,
     /// 0…360000.
     pub angle_yaw_mdeg: i32,
     /// Bias-free gyro, 0.0154 °/s per LSB.
     pub angvel_nick: i32,
+    /// Roll rate, 0.0154 °/s per LSB.
     pub angvel_roll: i32,
+    /// Yaw rate, 0.0154 °/s per LSB.
     pub angvel_yaw: i32,
     /// Calibrated accelerations, 10000 = 1 g.
     pub acc_x_calib: i16,
+    /// Calibrated y acceleration, 10000 = 1 g.
     pub acc_y_calib: i16,
+    /// Calibrated z acceleration, 10000 = 1 g.
     pub acc_z_calib: i16,
     /// Fused height, mm, and its rate, mm/s.
     pub height_mm: i32,
+    /// Height rate, mm/s.
     pub dheight_mmps: i32,
 }
 
+/// Payload length of IMU_CALCDATA.
 pub const IMU_CALCDATA_LEN: usize = 92;
+/// Payload length of LL_STATUS.
 pub const LL_STATUS_LEN: usize = 16;
+/// Payload length of RC_DATA.
 pub const RC_DATA_LEN: usize = 33;
 
 /// RC_DATA (PD 0x15).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct RcData {
+    /// Raw receiver channels.
     pub channels_in: [u16; 8],
     /// Bias-free, 0…4095; index 4 is the serial-interface switch (> 2048 = enabled).
     pub channels_out: [u16; 8],
+    /// Receiver lock.
     pub lock: u8,
 }
 
 impl RcData {
+    /// The serial-interface switch (channel 5) is on.
     pub fn serial_switch_on(&self) -> bool {
         self.channels_out[4] > 2048
     }
@@ -182,14 +229,19 @@ impl RcData {
 /// A decoded frame from the autopilot.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum VehicleMessage {
+    /// LL_STATUS.
     LlStatus(LlStatus),
+    /// IMU_CALCDATA.
     ImuCalc(ImuCalcData),
+    /// RC_DATA.
     Rc(RcData),
     /// `>a` PD `a<`: a command was accepted.
     Ack(u8),
     /// A valid frame of a structure not decoded here.
     Other {
+        /// Its packet descriptor.
         descriptor: u8,
+        /// Its payload length.
         len: usize,
     },
 }
@@ -205,6 +257,7 @@ fn i32_at(p: &[u8], o: usize) -> i32 {
 }
 
 impl LlStatus {
+    /// Parses the payload; `None` when it is too short.
     pub fn decode(p: &[u8]) -> Option<Self> {
         (p.len() >= LL_STATUS_LEN).then(|| LlStatus {
             battery_voltage_1_mv: i16_at(p, 0),
@@ -220,6 +273,7 @@ impl LlStatus {
         })
     }
 
+    /// The payload bytes (for the emulator).
     pub fn encode(&self) -> [u8; LL_STATUS_LEN] {
         let mut p = [0u8; LL_STATUS_LEN];
         p[0..2].copy_from_slice(&self.battery_voltage_1_mv.to_le_bytes());
@@ -237,6 +291,7 @@ impl LlStatus {
 }
 
 impl ImuCalcData {
+    /// Parses the payload; `None` when it is too short.
     pub fn decode(p: &[u8]) -> Option<Self> {
         (p.len() >= IMU_CALCDATA_LEN).then(|| ImuCalcData {
             angle_nick_mdeg: i32_at(p, 0),
@@ -253,6 +308,7 @@ impl ImuCalcData {
         })
     }
 
+    /// The payload bytes (for the emulator).
     pub fn encode(&self) -> [u8; IMU_CALCDATA_LEN] {
         let mut p = [0u8; IMU_CALCDATA_LEN];
         let i32s = [
@@ -276,6 +332,7 @@ impl ImuCalcData {
 }
 
 impl RcData {
+    /// Parses the payload; `None` when it is too short.
     pub fn decode(p: &[u8]) -> Option<Self> {
         if p.len() < RC_DATA_LEN {
             return None;
@@ -288,6 +345,7 @@ impl RcData {
         Some(r)
     }
 
+    /// The payload bytes (for the emulator).
     pub fn encode(&self) -> [u8; RC_DATA_LEN] {
         let mut p = [0u8; RC_DATA_LEN];
         for i in 0..8 {
@@ -313,7 +371,9 @@ pub fn encode_frame(descriptor: u8, payload: &[u8], dst: &mut BytesMut) {
 /// What a decoder skipped, for link statistics.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct DecodeStats {
+    /// Frames decoded.
     pub frames: u64,
+    /// Frames whose CRC failed.
     pub crc_errors: u64,
     /// False starts (bad length or stop string) that forced a one-byte resync.
     pub resyncs: u64,
@@ -349,6 +409,7 @@ fn drop_one(src: &mut BytesMut, stats: &mut DecodeStats) {
 /// Decoder of vehicle → host traffic.
 #[derive(Debug, Default)]
 pub struct VehicleDecoder {
+    /// What was decoded and skipped.
     pub stats: DecodeStats,
 }
 
@@ -427,10 +488,12 @@ impl VehicleDecoder {
 /// Decoder of host → vehicle traffic (the emulator's side).
 #[derive(Debug, Default)]
 pub struct HostDecoder {
+    /// What was decoded and skipped.
     pub stats: DecodeStats,
 }
 
 impl HostDecoder {
+    /// The next complete message in `src`, consuming its bytes; `None` until one is complete.
     pub fn decode(&mut self, src: &mut BytesMut) -> Option<HostMessage> {
         loop {
             if !skip_to_marker(src, &mut self.stats) {
@@ -487,6 +550,7 @@ impl HostDecoder {
 /// [`VehicleMessage`].
 #[derive(Debug, Default)]
 pub struct HostCodec {
+    /// The vehicle → host decoder.
     pub decoder: VehicleDecoder,
 }
 

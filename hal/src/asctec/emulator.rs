@@ -49,21 +49,32 @@ pub struct LinkFaults {
 /// What the physics (or a test) says about the vehicle.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct VehicleState {
+    /// Roll, radians.
     pub roll_rad: f64,
+    /// Pitch, radians.
     pub pitch_rad: f64,
+    /// Yaw, radians, counter-clockwise.
     pub yaw_rad: f64,
+    /// Battery voltage.
     pub battery_v: f64,
+    /// Height above the start, metres.
     pub height_m: f64,
+    /// Climb rate, m/s.
     pub climb_mps: f64,
 }
 
 /// The stick values in effect, after the serial/RC selection.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct EffectiveSticks {
+    /// Pitch stick.
     pub pitch: i16,
+    /// Roll stick.
     pub roll: i16,
+    /// Yaw-rate stick.
     pub yaw: i16,
+    /// Thrust stick.
     pub thrust: i16,
+    /// Motors running.
     pub motors_on: bool,
 }
 
@@ -76,8 +87,11 @@ pub struct EmulatorCore {
     cfg: EmulatorConfig,
     decoder: HostDecoder,
     rx: BytesMut,
+    /// The vehicle's state as the physics sets it.
     pub vehicle: VehicleState,
+    /// The RC's serial switch.
     pub serial_switch_on: bool,
+    /// Faults injected on the link.
     pub faults: LinkFaults,
     motors_on: bool,
     last_ctrl: Option<(CtrlInput, f64)>,
@@ -87,10 +101,12 @@ pub struct EmulatorCore {
     rng: ChaCha8Rng,
     /// CTRL_INPUT commands and polls received.
     pub commands_received: u64,
+    /// Polls received.
     pub polls_received: u64,
 }
 
 impl EmulatorCore {
+    /// An emulator with `cfg`; `seed` drives its injected faults.
     pub fn new(cfg: EmulatorConfig, seed: u64) -> Self {
         EmulatorCore {
             cfg,
@@ -114,10 +130,12 @@ impl EmulatorCore {
         self.last_ctrl.map(|(c, _)| c)
     }
 
+    /// The motors run.
     pub fn motors_on(&self) -> bool {
         self.motors_on
     }
 
+    /// What the emulator's decoder skipped.
     pub fn decode_stats(&self) -> super::codec::DecodeStats {
         self.decoder.stats
     }

@@ -25,6 +25,7 @@ use super::{Autopilot, AutopilotRequest, AutopilotTelemetry};
 pub const YAW_CLAMP: i16 = 1700;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
+/// Settings of the link task.
 pub struct LinkConfig {
     /// Keep-alive and poll tick: the latest command is re-sent at this rate when no fresh
     /// one went out in between.
@@ -43,6 +44,7 @@ pub struct LinkConfig {
     pub stale_request_s: f64,
     /// No telemetry for this long counts as a lost link.
     pub telemetry_timeout_s: f64,
+    /// Pause before reopening a failed transport.
     pub reconnect_backoff_s: f64,
 }
 
@@ -163,10 +165,12 @@ pub fn clamp_sticks(c: CtrlInput) -> CtrlInput {
 #[derive(Debug, Default)]
 pub struct CommandScheduler {
     gesture_started_s: Option<f64>,
+    /// Gestures that timed out.
     pub gestures_failed: u64,
 }
 
 impl CommandScheduler {
+    /// The CTRL_INPUT to write at `now_s` for `request` made `request_age_s` ago.
     pub fn next(
         &mut self,
         request: AutopilotRequest,
@@ -226,7 +230,9 @@ pub struct LinkHandle {
 /// The latest request as the link task sees it.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Requested {
+    /// What is asked.
     pub request: AutopilotRequest,
+    /// When it was asked.
     pub made_s: f64,
     /// Sample time of the fresh frame it was made from.
     pub sample_s: Option<f64>,
@@ -453,10 +459,12 @@ impl AutopilotTelemetry {
         self.imu.map(|i| (i.angle_yaw_mdeg as f64 / 1000.0).to_radians())
     }
 
+    /// Main battery voltage from LL_STATUS.
     pub fn battery_v(&self) -> Option<f64> {
         self.ll_status.map(|s: LlStatus| s.battery_voltage_1_mv as f64 / 1000.0)
     }
 
+    /// Motors running with thrust (LL_STATUS.flying).
     pub fn flying(&self) -> bool {
         self.ll_status.is_some_and(|s| s.flying != 0)
     }

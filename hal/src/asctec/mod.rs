@@ -34,24 +34,35 @@ pub trait Autopilot {
 /// The latest telemetry and link statistics.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct AutopilotTelemetry {
+    /// A transport to the autopilot is open.
     pub connected: bool,
     /// Telemetry arrived within the timeout.
     pub link_ok: bool,
+    /// The latest LL_STATUS.
     pub ll_status: Option<LlStatus>,
+    /// The latest IMU_CALCDATA.
     pub imu: Option<ImuCalcData>,
     /// Sample time of `imu`.
     pub imu_t_s: f64,
+    /// The latest RC_DATA.
     pub rc: Option<RcData>,
+    /// When the last frame arrived.
     pub last_rx_s: f64,
+    /// The last CTRL_INPUT written.
     pub last_command: Option<CtrlInput>,
+    /// CTRL_INPUT frames written.
     pub commands_sent: u64,
     /// Commands sent for a fresh camera frame.
     pub fresh_commands: u64,
     /// For the last of those: from the frame's sample time to the command's last byte on
     /// the wire (the UART modelled at the configured baud).
     pub sample_to_wire_s: Option<f64>,
+    /// Acknowledgements received.
     pub acks: u64,
+    /// Times the transport was reopened.
     pub reconnects: u64,
+    /// Motor gestures that timed out.
     pub gestures_failed: u64,
+    /// Decoder counters over all connections.
     pub decode: DecodeStats,
 }

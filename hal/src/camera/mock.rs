@@ -136,10 +136,12 @@ pub struct MockPixArtHandle {
 }
 
 impl MockPixArt {
+    /// A sensor at power-up: all registers zero.
     pub fn new() -> Self {
         MockPixArt::default()
     }
 
+    /// A handle for the test or world that drives the scene.
     pub fn handle(&self) -> MockPixArtHandle {
         MockPixArtHandle { state: self.state.clone() }
     }
@@ -183,6 +185,7 @@ impl MockPixArtHandle {
         self.lock().stuck = stuck;
     }
 
+    /// The value of register `reg`.
     pub fn register(&self, reg: u8) -> u8 {
         self.lock().registers[reg as usize]
     }
@@ -194,6 +197,7 @@ impl MockPixArtHandle {
         s.pointer = 0;
     }
 
+    /// I²C transactions served.
     pub fn transactions(&self) -> u64 {
         self.lock().transactions
     }

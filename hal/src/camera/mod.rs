@@ -8,12 +8,15 @@ use crate::time::Seconds;
 
 /// Image width and height of the sensor's output coordinates.
 pub const IMAGE_WIDTH_PX: u16 = 1024;
+/// Height of the sensor's output coordinates.
 pub const IMAGE_HEIGHT_PX: u16 = 768;
 
 /// One tracked blob in image convention (u right, v down), in output pixels.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct Blob {
+    /// Column, 0…1023.
     pub u_px: u16,
+    /// Row, 0…767.
     pub v_px: u16,
     /// Blob size as the sensor reports it (0–15; 0 in basic mode).
     pub size: u8,
@@ -24,6 +27,7 @@ pub struct Blob {
 pub struct IrFrame {
     /// When the frame was read (the middle of the I²C transaction).
     pub t_sample_s: Seconds,
+    /// Up to four blobs, `None` for an empty slot.
     pub slots: [Option<Blob>; 4],
     /// The same bytes as the previous frame: the sensor had not updated yet.
     pub repeated: bool,
@@ -34,6 +38,7 @@ pub struct IrFrame {
 }
 
 impl IrFrame {
+    /// Blobs in the frame.
     pub fn visible(&self) -> usize {
         self.slots.iter().flatten().count()
     }
@@ -42,7 +47,9 @@ impl IrFrame {
 /// How the sensor is mounted relative to the image convention.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct AxisFlips {
+    /// Mirror u.
     pub flip_u: bool,
+    /// Mirror v.
     pub flip_v: bool,
 }
 
@@ -59,6 +66,7 @@ impl AxisFlips {
 
 /// A source of IR frames.
 pub trait IrCamera {
+    /// The source's error.
     type Error: std::error::Error + Send + Sync + 'static;
     /// Writes the initialisation sequence with the configured sensitivity.
     fn configure(&mut self) -> Result<(), Self::Error>;

@@ -28,8 +28,11 @@ impl Register {
     pub const DATA: u8 = 0x36;
 }
 
+/// Control register value while configuring.
 pub const CONTROL_CONFIGURE: u8 = 0x01;
+/// Control register value to start tracking.
 pub const CONTROL_RUN: u8 = 0x08;
+/// Extended mode (12 bytes of blob data).
 pub const MODE_EXTENDED: u8 = 0x03;
 
 /// Header byte plus four 3-byte extended records.
@@ -46,11 +49,17 @@ const MAX_READS_PER_POLL: usize = 4;
 pub enum Sensitivity {
     /// Wii system levels 1 (least sensitive) to 5 (most sensitive).
     WiiLevel(u8),
+    /// Marcan's published setting.
     Marcan,
+    /// Inio's published setting.
     Inio,
+    /// Kestrel's published setting.
     Kestrel,
+    /// Any two sensitivity blocks.
     Custom {
+        /// Sensitivity block 1 (registers 0x00–0x08).
         block1: [u8; 9],
+        /// Sensitivity block 2 (registers 0x1A–0x1B).
         block2: [u8; 2],
     },
 }
@@ -104,14 +113,18 @@ impl Sensitivity {
 #[derive(Debug, thiserror::Error)]
 pub enum PixArtError<E: core::fmt::Debug> {
     #[error("PixArt camera at 0x58 did not acknowledge ({0:?}): not connected or not powered")]
+    /// The sensor did not acknowledge.
     NoAcknowledge(E),
     #[error("I²C bus error talking to the PixArt camera: {0:?}")]
+    /// Another bus error.
     Bus(E),
     #[error("camera data did not settle over {0} reads (torn frames)")]
+    /// Reads kept changing under the driver.
     Torn(usize),
 }
 
 impl<E: core::fmt::Debug> PixArtError<E> {
+    /// The bus error, if the error came from the bus.
     pub fn inner(&self) -> Option<&E> {
         match self {
             PixArtError::NoAcknowledge(e) | PixArtError::Bus(e) => Some(e),
@@ -168,6 +181,7 @@ pub struct PixArt<I2C, D> {
 }
 
 impl<I2C: I2c, D: DelayNs> PixArt<I2C, D> {
+    /// A driver for the sensor on `i2c`; it configures itself on the first read.
     pub fn new(i2c: I2C, delay: D, sensitivity: Sensitivity, flips: AxisFlips) -> Self {
         PixArt {
             i2c,
@@ -187,6 +201,7 @@ impl<I2C: I2c, D: DelayNs> PixArt<I2C, D> {
         self
     }
 
+    /// Gives the bus back.
     pub fn destroy(self) -> I2C {
         self.i2c
     }
@@ -260,6 +275,7 @@ impl<I2C: I2c, D: DelayNs> PixArt<I2C, D> {
         r
     }
 
+    /// The initialisation sequence has been written.
     pub fn is_configured(&self) -> bool {
         self.configured
     }

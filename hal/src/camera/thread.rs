@@ -19,6 +19,7 @@ use super::{IrCamera, IrFrame};
 /// What the camera thread reports.
 #[derive(Debug, Clone)]
 pub enum CameraEvent {
+    /// A frame read.
     Frame(IrFrame),
     /// A failed poll; the driver re-initialises on its own after a burst of these.
     Error(String),

@@ -10,11 +10,14 @@ use crate::time::Seconds;
 /// Linear voltage → angle map of one potentiometer: angle = (v − v_neutral)·deg_per_volt.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PotCalibration {
+    /// Volts at the neutral angle.
     pub volts_at_neutral: f64,
+    /// Degrees per volt.
     pub deg_per_volt: f64,
 }
 
 impl PotCalibration {
+    /// The angle at `volts`.
     pub fn angle_rad(&self, volts: f64) -> f64 {
         ((volts - self.volts_at_neutral) * self.deg_per_volt).to_radians()
     }
@@ -30,6 +33,7 @@ pub struct Ads1115Feedback<I2C> {
 const VOLTS_PER_LSB: f64 = 4.096 / 32768.0;
 
 impl<I2C: I2c> Ads1115Feedback<I2C> {
+    /// Opens the ADC on `i2c` at its default address.
     pub fn new(i2c: I2C, pan: PotCalibration, tilt: PotCalibration) -> Result<Self, ServoError> {
         let mut adc = Ads1x1x::new_ads1115(i2c, TargetAddr::default());
         adc.set_full_scale_range(FullScaleRange::Within4_096V).map_err(|e| ServoError::Feedback(format!("{e:?}")))?;

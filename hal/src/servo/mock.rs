@@ -70,6 +70,7 @@ impl MockServos {
         }
     }
 
+    /// The PWM output of `axis` (0 pan, 1 tilt).
     pub fn output(&self, axis: usize) -> MockPwm {
         MockPwm { state: self.state.clone(), axis }
     }
@@ -81,6 +82,7 @@ impl MockServos {
         (s.axes[0].angle_rad, s.axes[1].angle_rad)
     }
 
+    /// Whether each output is driving (pan, tilt).
     pub fn enabled(&self) -> (bool, bool) {
         let s = self.state.lock().unwrap_or_else(|e| e.into_inner());
         (s.axes[0].enabled, s.axes[1].enabled)

@@ -14,8 +14,11 @@ pub const SERVO_PERIOD: Duration = Duration::from_millis(20);
 /// Calibration of one servo.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ServoCalibration {
+    /// Shortest pulse accepted, µs.
     pub pulse_min_us: f64,
+    /// Pulse at the neutral angle, µs.
     pub pulse_neutral_us: f64,
+    /// Longest pulse accepted, µs.
     pub pulse_max_us: f64,
     /// Output angle per microsecond of pulse width.
     pub deg_per_us: f64,
@@ -67,6 +70,7 @@ impl ServoCalibration {
         (a.min(b), a.max(b))
     }
 
+    /// Checks the pulses and scale.
     pub fn validate(&self) -> Result<(), &'static str> {
         if !(self.pulse_min_us < self.pulse_neutral_us && self.pulse_neutral_us < self.pulse_max_us) {
             return Err("pulses must satisfy pulse_min_us < pulse_neutral_us < pulse_max_us");
@@ -84,25 +88,34 @@ impl ServoCalibration {
 /// Measured servo angles with their sample time.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ServoAngles {
+    /// When the angles were measured.
     pub t_sample_s: Seconds,
+    /// Pan, radians, positive to the left.
     pub pan_rad: f64,
+    /// Tilt, radians, positive down.
     pub tilt_rad: f64,
 }
 
 #[derive(Debug, thiserror::Error)]
+/// Errors of the servo outputs and their feedback.
 pub enum ServoError {
     #[error("PWM {channel}: {source}")]
+    /// A PWM write failed.
     Pwm {
+        /// The channel.
         channel: String,
         #[source]
+        /// The write's error.
         source: std::io::Error,
     },
     #[error("servo feedback ADC: {0}")]
+    /// The ADC could not be read.
     Feedback(String),
 }
 
 /// One PWM output driving a servo.
 pub trait PwmOutput: Send {
+    /// Sets the pulse width.
     fn set_pulse(&mut self, pulse: Duration) -> Result<(), ServoError>;
     /// Stops the output (the servo goes limp).
     fn disable(&mut self) -> Result<(), ServoError>;
@@ -142,6 +155,7 @@ pub struct ServoPanTilt<P, F> {
 }
 
 impl<P: PwmOutput, F: AngleFeedback> ServoPanTilt<P, F> {
+    /// The pair with its outputs, calibrations, feedback and safe pose (pan, tilt).
     pub fn new(
         pan: (P, ServoCalibration),
         tilt: (P, ServoCalibration),

@@ -17,6 +17,7 @@ pub struct SysfsPwm {
 }
 
 impl SysfsPwm {
+    /// Exports and enables `pwm{channel}` of `pwmchip{chip}` under `root`.
     pub fn open(root: &Path, chip: u32, channel: u32) -> Result<Self, ServoError> {
         let chip_dir = root.join(format!("pwmchip{chip}"));
         let dir = chip_dir.join(format!("pwm{channel}"));
@@ -60,6 +61,7 @@ pub struct RppalPwm {
 }
 
 impl RppalPwm {
+    /// Opens hardware PWM `channel` at the pulse `initial`.
     pub fn open(channel: u8, initial: Duration) -> Result<Self, ServoError> {
         let ch = match channel {
             0 => rppal::pwm::Channel::Pwm0,
