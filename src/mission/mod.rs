@@ -9,6 +9,7 @@ pub mod ramp;
 use nalgebra::Vector3;
 
 use crate::invalid::InvalidValue;
+use ramp::SetpointRamp;
 use serde::{Deserialize, Serialize};
 
 /// Mission states (the paper's, plus the failure handling).
@@ -163,6 +164,25 @@ pub struct MissionConfig {
     pub lost_motors_off_s: f64,
     /// No lift-off within this time after the motors started: motors off.
     pub start_timeout_s: f64,
+    /// The take-off counts as lifted off above this fraction of `takeoff_height_m`.
+    pub liftoff_height_fraction: f64,
+    /// The tracking position counts as reached after staying within tolerance this long.
+    pub departure_settle_s: f64,
+    /// The approach waypoint counts as reached after staying within tolerance this long.
+    pub approach_settle_s: f64,
+    /// The landing setpoint descends this far below the pad, so the UAV presses on.
+    pub landing_overshoot_m: f64,
+    /// Below `thrust_cut_below_m` the thrust drops by this fraction every
+    /// `thrust_cut_step_s`…
+    pub thrust_cut_step_fraction: f64,
+    pub thrust_cut_step_s: f64,
+    /// …and the motors stop once it is at or below this fraction.
+    pub motors_off_thrust_fraction: f64,
+    /// Climb-and-retry: climb this long per retry, with this much thrust above hover.
+    pub lost_climb_per_retry_s: f64,
+    pub lost_climb_thrust_stick: f64,
+    /// Sinking: this much thrust below hover.
+    pub lost_sink_thrust_stick: f64,
 }
 
 impl Default for MissionConfig {
@@ -188,6 +208,16 @@ impl Default for MissionConfig {
             max_retries: 2,
             lost_motors_off_s: 10.0,
             start_timeout_s: 6.0,
+            liftoff_height_fraction: 0.8,
+            departure_settle_s: 0.5,
+            approach_settle_s: 0.3,
+            landing_overshoot_m: 0.10,
+            thrust_cut_step_fraction: 0.1,
+            thrust_cut_step_s: 0.1,
+            motors_off_thrust_fraction: 0.4,
+            lost_climb_per_retry_s: 1.5,
+            lost_climb_thrust_stick: 120.0,
+            lost_sink_thrust_stick: 150.0,
         }
     }
 }
@@ -225,10 +255,34 @@ impl MissionConfig {
             ("landing_descent_mps", self.landing_descent_mps),
             ("reached_tolerance_m", self.reached_tolerance_m),
             ("lost_coast_s", self.lost_coast_s),
+            ("liftoff_height_fraction", self.liftoff_height_fraction),
+            ("thrust_cut_step_fraction", self.thrust_cut_step_fraction),
+            ("thrust_cut_step_s", self.thrust_cut_step_s),
+            ("lost_climb_per_retry_s", self.lost_climb_per_retry_s),
         ];
         for (k, v) in positive {
             if !(v.is_finite() && v > 0.0) {
                 return Err(InvalidValue::new(format!("mission.{k}"), format!("must be positive (got {v})")));
+            }
+        }
+        for (k, v) in [
+            ("departure_settle_s", self.departure_settle_s),
+            ("approach_settle_s", self.approach_settle_s),
+            ("landing_overshoot_m", self.landing_overshoot_m),
+            ("lost_climb_thrust_stick", self.lost_climb_thrust_stick),
+            ("lost_sink_thrust_stick", self.lost_sink_thrust_stick),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(InvalidValue::new(format!("mission.{k}"), format!("must not be negative (got {v})")));
+            }
+        }
+        for (k, v) in [
+            ("liftoff_height_fraction", self.liftoff_height_fraction),
+            ("thrust_cut_step_fraction", self.thrust_cut_step_fraction),
+            ("motors_off_thrust_fraction", self.motors_off_thrust_fraction),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(InvalidValue::new(format!("mission.{k}"), format!("{v} is not a fraction within 0–1")));
             }
         }
         if self.tracking_x_m > 2.5 {
@@ -294,26 +348,78 @@ pub struct MissionOutput {
     pub refused: Option<Refusal>,
 }
 
+/// What the mission knows in each state, beside what it always knows.
+#[derive(Debug, Clone)]
+enum Phase {
+    Idle,
+    /// Motors starting; once they run, `climb` lifts off the deck: where it started and
+    /// the ramp up to the take-off height.
+    Start { climb: Option<(Vector3<f64>, SetpointRamp)> },
+    Departure { ramp: SetpointRamp, reached_since_s: Option<f64> },
+    Tracking { ramp: SetpointRamp },
+    Approach { ramp: SetpointRamp, reached_since_s: Option<f64> },
+    /// `setpoint_z_m` descends; `last_z_m` is the last height seen (or held); the thrust
+    /// cut starts at `cut_started_s` and stands at `thrust_scale`.
+    Landing { setpoint_z_m: f64, last_z_m: f64, cut_started_s: Option<f64>, thrust_scale: f64 },
+    Landed,
+    /// Lost in `from` at `since_s` (when the pattern was last seen); `retries` climbs so far.
+    Lost { from: State, since_s: f64, retries: u32 },
+    Manual,
+}
+
+impl Phase {
+    fn state(&self) -> State {
+        match self {
+            Phase::Idle => State::Idle,
+            Phase::Start { .. } => State::Start,
+            Phase::Departure { .. } => State::Departure,
+            Phase::Tracking { .. } => State::Tracking,
+            Phase::Approach { .. } => State::Approach,
+            Phase::Landing { .. } => State::Landing,
+            Phase::Landed => State::Landed,
+            Phase::Lost { .. } => State::Lost,
+            Phase::Manual => State::Manual,
+        }
+    }
+}
+
+/// Position control along a ramp at `now_s`.
+fn follow(ramp: &mut SetpointRamp, now_s: f64) -> Flight {
+    let setpoint = ramp.step(now_s);
+    Flight::Position { setpoint, velocity: ramp.velocity(), acceleration: ramp.acceleration(), thrust_scale: 1.0 }
+}
+
+/// True once `pos` has stayed within `tolerance_m` of `goal` for `dwell_s`.
+fn settled(
+    since_s: &mut Option<f64>,
+    pos: Option<Vector3<f64>>,
+    goal: Vector3<f64>,
+    tolerance_m: f64,
+    dwell_s: f64,
+    now_s: f64,
+) -> bool {
+    match pos {
+        Some(p) if (p - goal).norm() <= tolerance_m => now_s - *since_s.get_or_insert(now_s) >= dwell_s,
+        _ => {
+            *since_s = None;
+            false
+        }
+    }
+}
+
 /// The mission.
 #[derive(Debug, Clone)]
 pub struct Mission {
     cfg: MissionConfig,
-    state: State,
+    phase: Phase,
     entered_s: f64,
-    ramp: Option<ramp::SetpointRamp>,
-    hold: Vector3<f64>,
-    reached_since: Option<f64>,
     last_seen_s: Option<f64>,
-    lost_from: State,
-    lost_since_s: f64,
-    retries: u32,
-    landing_z: f64,
-    thrust_scale: f64,
-    auto_takeoff_pending: bool,
-    stopping: bool,
     last_step_s: Option<f64>,
-    cut_started_s: Option<f64>,
     switch_was_on: Option<bool>,
+    auto_takeoff_pending: bool,
+    /// The motor stop gesture runs until the motors are off (disarm, end of landing,
+    /// motors running without a mission).
+    stopping: bool,
     /// A `Hold` keeps the automatic approach from starting.
     approach_held: bool,
 }
@@ -322,28 +428,19 @@ impl Mission {
     pub fn new(cfg: MissionConfig) -> Self {
         Mission {
             cfg,
-            state: State::Idle,
+            phase: Phase::Idle,
             entered_s: 0.0,
-            ramp: None,
-            hold: cfg.landing_position(),
-            reached_since: None,
             last_seen_s: None,
-            lost_from: State::Tracking,
-            lost_since_s: 0.0,
-            retries: 0,
-            landing_z: 0.0,
-            thrust_scale: 1.0,
+            last_step_s: None,
+            switch_was_on: None,
             auto_takeoff_pending: cfg.auto_takeoff,
             stopping: false,
-            last_step_s: None,
-            cut_started_s: None,
-            switch_was_on: None,
             approach_held: false,
         }
     }
 
     pub fn state(&self) -> State {
-        self.state
+        self.phase.state()
     }
 
     pub fn config(&self) -> &MissionConfig {
@@ -355,46 +452,24 @@ impl Mission {
         self.cfg = cfg;
     }
 
-    fn go(&mut self, to: State, now_s: f64, reason: impl Into<String>) -> Option<Transition> {
-        let t = Transition { at_s: now_s, from: self.state, to, reason: reason.into() };
-        self.state = to;
+    fn go(&mut self, to: Phase, now_s: f64, reason: impl Into<String>) -> Option<Transition> {
+        let from = self.phase.state();
+        self.phase = to;
         self.entered_s = now_s;
-        self.reached_since = None;
-        Some(t)
+        Some(Transition { at_s: now_s, from, to: self.phase.state(), reason: reason.into() })
     }
 
-    /// The ramp's setpoint and velocity at `now_s`, or `goal` at rest without a ramp.
-    fn ramp_step(&mut self, now_s: f64, goal: Vector3<f64>) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
-        match self.ramp.as_mut() {
-            Some(r) => (r.step(now_s), r.velocity(), r.acceleration()),
-            None => (goal, Vector3::zeros(), Vector3::zeros()),
-        }
-    }
-
-    fn start_ramp(&mut self, from: Vector3<f64>, to: Vector3<f64>) {
-        self.ramp = Some(ramp::SetpointRamp::new(from, to, self.cfg.ramp_speed_mps, self.cfg.ramp_accel_mps2));
-    }
-
-    /// True once `pos` has stayed within tolerance of `goal` for `dwell_s`.
-    fn settled(&mut self, pos: Option<Vector3<f64>>, goal: Vector3<f64>, dwell_s: f64, now_s: f64) -> bool {
-        match pos {
-            Some(p) if (p - goal).norm() <= self.cfg.reached_tolerance_m => {
-                let since = *self.reached_since.get_or_insert(now_s);
-                now_s - since >= dwell_s
-            }
-            _ => {
-                self.reached_since = None;
-                false
-            }
-        }
+    fn ramp(&self, from: Vector3<f64>, to: Vector3<f64>) -> SetpointRamp {
+        SetpointRamp::new(from, to, self.cfg.ramp_speed_mps, self.cfg.ramp_accel_mps2)
     }
 
     fn handle_command(&mut self, cmd: Command, inp: &MissionInput) -> (Option<Transition>, Option<Refusal>) {
         let now = inp.now_s;
+        let state = self.state();
         let deny = |reason| Some(Refusal { command: cmd, reason, retry_later: false });
         let later = |reason| Some(Refusal { command: cmd, reason, retry_later: true });
         let high = inp.position_m.is_some_and(|p| self.cfg.skid_height_m(p.z) > self.cfg.blind_landing_below_m);
-        match (cmd, self.state) {
+        match (cmd, state) {
             (Command::Disarm, s) if s.airborne() || s == State::Idle || s == State::Landed => {
                 self.stopping = true;
                 (None, None)
@@ -409,7 +484,7 @@ impl Mission {
                 }
                 self.stopping = false;
                 self.approach_held = false;
-                (self.go(State::Start, now, "take-off commanded"), None)
+                (self.go(Phase::Start { climb: None }, now, "take-off commanded"), None)
             }
             (Command::Takeoff, State::Start | State::Departure | State::Tracking) => (None, None), // idempotent
             (Command::Takeoff, _) => (None, deny("not on the deck")),
@@ -443,14 +518,14 @@ impl Mission {
 
     fn begin_tracking(&mut self, inp: &MissionInput, reason: &str) -> Option<Transition> {
         let from = inp.position_m.unwrap_or(self.cfg.tracking_position());
-        self.start_ramp(from, self.cfg.tracking_position());
-        self.go(State::Tracking, inp.now_s, reason)
+        let ramp = self.ramp(from, self.cfg.tracking_position());
+        self.go(Phase::Tracking { ramp }, inp.now_s, reason)
     }
 
     fn begin_approach(&mut self, inp: &MissionInput, reason: &str) -> Option<Transition> {
         let from = inp.position_m.unwrap_or(self.cfg.tracking_position());
-        self.start_ramp(from, self.cfg.approach_waypoint());
-        self.go(State::Approach, inp.now_s, reason)
+        let ramp = self.ramp(from, self.cfg.approach_waypoint());
+        self.go(Phase::Approach { ramp, reached_since_s: None }, inp.now_s, reason)
     }
 
     /// One step of the state machine.
@@ -465,19 +540,20 @@ impl Mission {
         let mut refused = None;
 
         // The pilot's switch overrides everything.
-        if !inp.serial_switch_on && self.state != State::Manual && (self.state.airborne() || inp.flying) {
-            transition = self.go(State::Manual, now, "RC serial switch turned off: pilot has control");
+        let state = self.state();
+        if !inp.serial_switch_on && state != State::Manual && (state.airborne() || inp.flying) {
+            transition = self.go(Phase::Manual, now, "RC serial switch turned off: pilot has control");
         }
-        if self.state == State::Manual && inp.serial_switch_on && !inp.flying {
-            transition = self.go(State::Idle, now, "serial switch on with motors off");
+        if self.state() == State::Manual && inp.serial_switch_on && !inp.flying {
+            transition = self.go(Phase::Idle, now, "serial switch on with motors off");
         }
 
         let switched_on = self.switch_was_on == Some(false) && inp.serial_switch_on;
         self.switch_was_on = Some(inp.serial_switch_on);
-        let switch_takeoff =
-            switched_on && self.cfg.takeoff_on_switch && matches!(self.state, State::Idle | State::Landed);
+        let on_deck = matches!(self.state(), State::Idle | State::Landed);
+        let switch_takeoff = switched_on && self.cfg.takeoff_on_switch && on_deck;
         let command = inp.command.or(switch_takeoff.then_some(Command::Takeoff)).or_else(|| {
-            (self.auto_takeoff_pending && self.state == State::Idle && inp.position_m.is_some() && inp.serial_switch_on)
+            (self.auto_takeoff_pending && self.state() == State::Idle && inp.position_m.is_some() && inp.serial_switch_on)
                 .then(|| {
                     self.auto_takeoff_pending = false;
                     Command::Takeoff
@@ -490,147 +566,164 @@ impl Mission {
         }
 
         if self.stopping {
-            if !inp.flying {
-                self.stopping = false;
-                if self.state != State::Idle && self.state != State::Landed {
-                    let reason = if self.state == State::Landing { "motors off on the deck" } else { "disarmed" };
-                    let to = if self.state == State::Landing { State::Landed } else { State::Idle };
-                    transition = self.go(to, now, reason);
-                }
-            } else {
-                return MissionOutput { state: self.state, flight: Flight::StopMotors, transition, refused };
+            if inp.flying {
+                return MissionOutput { state: self.state(), flight: Flight::StopMotors, transition, refused };
+            }
+            self.stopping = false;
+            match self.state() {
+                State::Idle | State::Landed => {}
+                State::Landing => transition = self.go(Phase::Landed, now, "motors off on the deck"),
+                _ => transition = self.go(Phase::Idle, now, "disarmed"),
             }
         }
-
-        let seen = inp.position_m;
-        let lost_for = self.last_seen_s.map_or(f64::INFINITY, |t| now - t);
-        let cfg = self.cfg;
 
         // Pattern loss in flight (landing below the cut-off continues blind).
-        let blind_ok = self.state == State::Landing && self.cfg.skid_height_m(self.hold.z) < cfg.blind_landing_below_m;
-        if matches!(self.state, State::Departure | State::Tracking | State::Approach | State::Landing)
-            && lost_for > cfg.lost_coast_s
+        let lost_for = self.last_seen_s.map_or(f64::INFINITY, |t| now - t);
+        let blind_ok = matches!(self.phase, Phase::Landing { last_z_m, .. }
+            if self.cfg.skid_height_m(last_z_m) < self.cfg.blind_landing_below_m);
+        let state = self.state();
+        if matches!(state, State::Departure | State::Tracking | State::Approach | State::Landing)
+            && lost_for > self.cfg.lost_coast_s
             && !blind_ok
         {
-            self.lost_from = self.state;
-            self.lost_since_s = self.last_seen_s.unwrap_or(now);
-            transition = self.go(State::Lost, now, format!("pattern lost for {lost_for:.1} s"));
+            let lost = Phase::Lost { from: state, since_s: self.last_seen_s.unwrap_or(now), retries: 0 };
+            transition = self.go(lost, now, format!("pattern lost for {lost_for:.1} s"));
         }
 
-        let flight = match self.state {
-            State::Idle | State::Landed => {
-                if inp.flying {
-                    // Motors running without a mission (e.g. after a restart): stop them.
-                    self.stopping = true;
-                    Flight::StopMotors
-                } else {
-                    Flight::Off
-                }
-            }
-            State::Manual => Flight::Release,
-            State::Start => {
-                if !inp.flying {
-                    if now - self.entered_s > cfg.start_timeout_s {
-                        transition = self.go(State::Idle, now, "motors did not start");
-                        Flight::Off
-                    } else {
-                        Flight::StartMotors
-                    }
-                } else {
-                    let start = seen.unwrap_or(cfg.landing_position());
-                    if self.ramp.is_none() {
-                        self.hold = Vector3::new(start.x, start.y, cfg.landed_camera_z_m());
-                    }
-                    let lift = Vector3::new(self.hold.x, self.hold.y, cfg.tracking_position().z);
-                    if self.ramp.is_none() {
-                        self.start_ramp(self.hold, lift);
-                    }
-                    let (sp, vel, acc) = self.ramp_step(now, lift);
-                    // Depart once the climb is nearly done, so that the UAV leaves the deck's
-                    // ground effect upwards before it moves sideways.
-                    let lifted = seen.is_some_and(|p| cfg.skid_height_m(p.z) > 0.8 * cfg.takeoff_height_m);
-                    if lifted {
-                        self.start_ramp(lift, cfg.tracking_position());
-                        transition = self.go(State::Departure, now, "lifted off the deck");
-                    } else if now - self.entered_s > cfg.start_timeout_s {
-                        self.stopping = true;
-                        self.ramp = None;
-                        transition = self.go(State::Idle, now, "no lift-off: stopping motors");
-                        return MissionOutput { state: self.state, flight: Flight::StopMotors, transition, refused };
-                    }
-                    Flight::Position { setpoint: sp, velocity: vel, acceleration: acc, thrust_scale: 1.0 }
-                }
-            }
-            State::Departure => {
-                let (sp, vel, acc) = self.ramp_step(now, cfg.tracking_position());
-                if self.ramp.as_ref().is_some_and(|r| r.reached())
-                    && self.settled(seen, cfg.tracking_position(), 0.5, now)
-                {
-                    transition = self.go(State::Tracking, now, "tracking position reached");
-                }
-                self.hold = sp;
-                Flight::Position { setpoint: sp, velocity: vel, acceleration: acc, thrust_scale: 1.0 }
-            }
-            State::Tracking => {
-                let (sp, vel, acc) = self.ramp_step(now, cfg.tracking_position());
-                self.hold = sp;
-                let auto = cfg.auto_approach_s >= 0.0 && !self.approach_held;
-                if auto && now - self.entered_s >= cfg.auto_approach_s && transition.is_none() {
-                    transition = self.begin_approach(inp, "automatic approach");
-                }
-                Flight::Position { setpoint: sp, velocity: vel, acceleration: acc, thrust_scale: 1.0 }
-            }
-            State::Approach => {
-                let w = cfg.approach_waypoint();
-                let (sp, vel, acc) = self.ramp_step(now, w);
-                self.hold = sp;
-                if self.ramp.as_ref().is_some_and(|r| r.reached()) && self.settled(seen, w, 0.3, now) {
-                    self.landing_z = w.z;
-                    self.thrust_scale = 1.0;
-                    self.cut_started_s = None;
-                    transition = self.go(State::Landing, now, "waypoint W reached");
-                }
-                Flight::Position { setpoint: sp, velocity: vel, acceleration: acc, thrust_scale: 1.0 }
-            }
-            State::Landing => {
-                let pad = cfg.landing_position();
-                self.landing_z = (self.landing_z - cfg.landing_descent_mps * dt).max(pad.z - 0.10);
-                let z_now = seen.map_or(self.hold.z, |p| p.z);
-                self.hold = Vector3::new(pad.x, pad.y, z_now);
-                if cfg.skid_height_m(z_now) < cfg.thrust_cut_below_m && self.cut_started_s.is_none() {
-                    self.cut_started_s = Some(now);
-                }
-                if let Some(t0) = self.cut_started_s {
-                    // Thrust reduced in steps of 10 % every 0.1 s.
-                    self.thrust_scale = (1.0 - 0.1 * ((now - t0) / 0.1).floor()).max(0.0);
-                }
-                if self.thrust_scale <= 0.4 {
-                    self.stopping = true;
-                    return MissionOutput { state: self.state, flight: Flight::StopMotors, transition, refused };
-                }
-                let descending = self.landing_z > pad.z - 0.10;
-                let vel = Vector3::new(0.0, 0.0, if descending { -cfg.landing_descent_mps } else { 0.0 });
-                Flight::Position {
-                    setpoint: Vector3::new(pad.x, pad.y, self.landing_z),
-                    velocity: vel,
-                    acceleration: Vector3::zeros(),
-                    thrust_scale: self.thrust_scale,
-                }
-            }
-            State::Lost => self.lost(inp, &mut transition),
+        let flight = match self.phase {
+            Phase::Idle | Phase::Landed => self.on_deck(inp),
+            Phase::Manual => Flight::Release,
+            Phase::Start { .. } => self.start(inp, &mut transition),
+            Phase::Departure { .. } => self.departure(inp, &mut transition),
+            Phase::Tracking { .. } => self.tracking(inp, &mut transition),
+            Phase::Approach { .. } => self.approach(inp, &mut transition),
+            Phase::Landing { .. } => self.landing(inp, dt),
+            Phase::Lost { .. } => self.lost(inp, &mut transition),
         };
-        MissionOutput { state: self.state, flight, transition, refused }
+        MissionOutput { state: self.state(), flight, transition, refused }
+    }
+
+    fn on_deck(&mut self, inp: &MissionInput) -> Flight {
+        if inp.flying {
+            // Motors running without a mission (e.g. after a restart): stop them.
+            self.stopping = true;
+            Flight::StopMotors
+        } else {
+            Flight::Off
+        }
+    }
+
+    fn start(&mut self, inp: &MissionInput, transition: &mut Option<Transition>) -> Flight {
+        let (now, cfg) = (inp.now_s, self.cfg);
+        let timed_out = now - self.entered_s > cfg.start_timeout_s;
+        if !inp.flying {
+            if timed_out {
+                *transition = self.go(Phase::Idle, now, "motors did not start");
+                return Flight::Off;
+            }
+            return Flight::StartMotors;
+        }
+        let seen = inp.position_m;
+        let Phase::Start { climb } = &mut self.phase else { unreachable!("called in start") };
+        let (deck, ramp) = climb.get_or_insert_with(|| {
+            let start = seen.unwrap_or(cfg.landing_position());
+            let deck = Vector3::new(start.x, start.y, cfg.landed_camera_z_m());
+            let lift = Vector3::new(deck.x, deck.y, cfg.tracking_position().z);
+            (deck, SetpointRamp::new(deck, lift, cfg.ramp_speed_mps, cfg.ramp_accel_mps2))
+        });
+        let flight = follow(ramp, now);
+        // Depart once the climb is nearly done, so that the UAV leaves the deck's ground
+        // effect upwards before it moves sideways.
+        let lifted =
+            seen.is_some_and(|p| cfg.skid_height_m(p.z) > cfg.liftoff_height_fraction * cfg.takeoff_height_m);
+        if lifted {
+            let lift = Vector3::new(deck.x, deck.y, cfg.tracking_position().z);
+            let ramp = self.ramp(lift, cfg.tracking_position());
+            *transition = self.go(Phase::Departure { ramp, reached_since_s: None }, now, "lifted off the deck");
+        } else if timed_out {
+            self.stopping = true;
+            *transition = self.go(Phase::Idle, now, "no lift-off: stopping motors");
+            return Flight::StopMotors;
+        }
+        flight
+    }
+
+    fn departure(&mut self, inp: &MissionInput, transition: &mut Option<Transition>) -> Flight {
+        let (now, cfg) = (inp.now_s, self.cfg);
+        let Phase::Departure { ramp, reached_since_s } = &mut self.phase else { unreachable!("called in departure") };
+        let flight = follow(ramp, now);
+        let goal = cfg.tracking_position();
+        if ramp.reached()
+            && settled(reached_since_s, inp.position_m, goal, cfg.reached_tolerance_m, cfg.departure_settle_s, now)
+        {
+            let ramp = ramp.clone();
+            *transition = self.go(Phase::Tracking { ramp }, now, "tracking position reached");
+        }
+        flight
+    }
+
+    fn tracking(&mut self, inp: &MissionInput, transition: &mut Option<Transition>) -> Flight {
+        let (now, cfg) = (inp.now_s, self.cfg);
+        let Phase::Tracking { ramp } = &mut self.phase else { unreachable!("called in tracking") };
+        let flight = follow(ramp, now);
+        let auto = cfg.auto_approach_s >= 0.0 && !self.approach_held;
+        if auto && now - self.entered_s >= cfg.auto_approach_s && transition.is_none() {
+            *transition = self.begin_approach(inp, "automatic approach");
+        }
+        flight
+    }
+
+    fn approach(&mut self, inp: &MissionInput, transition: &mut Option<Transition>) -> Flight {
+        let (now, cfg) = (inp.now_s, self.cfg);
+        let w = cfg.approach_waypoint();
+        let Phase::Approach { ramp, reached_since_s } = &mut self.phase else { unreachable!("called in approach") };
+        let flight = follow(ramp, now);
+        if ramp.reached() && settled(reached_since_s, inp.position_m, w, cfg.reached_tolerance_m, cfg.approach_settle_s, now)
+        {
+            let landing = Phase::Landing { setpoint_z_m: w.z, last_z_m: w.z, cut_started_s: None, thrust_scale: 1.0 };
+            *transition = self.go(landing, now, "waypoint W reached");
+        }
+        flight
+    }
+
+    fn landing(&mut self, inp: &MissionInput, dt: f64) -> Flight {
+        let (now, cfg) = (inp.now_s, self.cfg);
+        let pad = cfg.landing_position();
+        let floor = pad.z - cfg.landing_overshoot_m;
+        let Phase::Landing { setpoint_z_m, last_z_m, cut_started_s, thrust_scale } = &mut self.phase else {
+            unreachable!("called in landing")
+        };
+        *setpoint_z_m = (*setpoint_z_m - cfg.landing_descent_mps * dt).max(floor);
+        *last_z_m = inp.position_m.map_or(*last_z_m, |p| p.z);
+        if cfg.skid_height_m(*last_z_m) < cfg.thrust_cut_below_m && cut_started_s.is_none() {
+            *cut_started_s = Some(now);
+        }
+        if let Some(t0) = *cut_started_s {
+            // The thrust is reduced stepwise.
+            let steps = ((now - t0) / cfg.thrust_cut_step_s).floor();
+            *thrust_scale = (1.0 - cfg.thrust_cut_step_fraction * steps).max(0.0);
+        }
+        if *thrust_scale <= cfg.motors_off_thrust_fraction {
+            self.stopping = true;
+            return Flight::StopMotors;
+        }
+        let descending = *setpoint_z_m > floor;
+        Flight::Position {
+            setpoint: Vector3::new(pad.x, pad.y, *setpoint_z_m),
+            velocity: Vector3::new(0.0, 0.0, if descending { -cfg.landing_descent_mps } else { 0.0 }),
+            acceleration: Vector3::zeros(),
+            thrust_scale: *thrust_scale,
+        }
     }
 
     fn lost(&mut self, inp: &MissionInput, transition: &mut Option<Transition>) -> Flight {
-        let now = inp.now_s;
-        let cfg = self.cfg;
+        let (now, cfg) = (inp.now_s, self.cfg);
+        let Phase::Lost { from, since_s, retries } = &mut self.phase else { unreachable!("called in lost") };
         if let Some(p) = inp.position_m {
-            self.retries = 0;
-            *transition = match self.lost_from {
+            *transition = match *from {
                 State::Departure => {
-                    self.start_ramp(p, cfg.tracking_position());
-                    self.go(State::Departure, now, "pattern reacquired")
+                    let ramp = self.ramp(p, cfg.tracking_position());
+                    self.go(Phase::Departure { ramp, reached_since_s: None }, now, "pattern reacquired")
                 }
                 _ => self.begin_tracking(inp, "pattern reacquired"),
             };
@@ -641,26 +734,23 @@ impl Mission {
                 thrust_scale: 1.0,
             };
         }
-        let lost_for = now - self.lost_since_s;
-        if lost_for > cfg.lost_motors_off_s {
+        if now - *since_s > cfg.lost_motors_off_s {
             self.stopping = true;
             return Flight::StopMotors;
         }
         let in_state = now - self.entered_s;
+        let sink = Flight::Level { thrust_offset: -cfg.lost_sink_thrust_stick };
         match cfg.lost_strictness {
             LostStrictness::HoldAndReacquire => Flight::Level { thrust_offset: 0.0 },
-            LostStrictness::Sink => Flight::Level { thrust_offset: -150.0 },
-            LostStrictness::ClimbAndRetry => {
-                // Climb for 1.5 s per retry, then hold; out of retries: sink.
-                if self.retries < cfg.max_retries {
-                    if in_state > 1.5 * (self.retries + 1) as f64 {
-                        self.retries += 1;
-                    }
-                    Flight::Level { thrust_offset: 120.0 }
-                } else {
-                    Flight::Level { thrust_offset: -150.0 }
+            LostStrictness::Sink => sink,
+            LostStrictness::ClimbAndRetry if *retries < cfg.max_retries => {
+                // Climb for a while per retry, then hold; out of retries: sink.
+                if in_state > cfg.lost_climb_per_retry_s * (*retries + 1) as f64 {
+                    *retries += 1;
                 }
+                Flight::Level { thrust_offset: cfg.lost_climb_thrust_stick }
             }
+            LostStrictness::ClimbAndRetry => sink,
         }
     }
 }
