@@ -354,16 +354,35 @@ enum Phase {
     Idle,
     /// Motors starting; once they run, `climb` lifts off the deck: where it started and
     /// the ramp up to the take-off height.
-    Start { climb: Option<(Vector3<f64>, SetpointRamp)> },
-    Departure { ramp: SetpointRamp, reached_since_s: Option<f64> },
-    Tracking { ramp: SetpointRamp },
-    Approach { ramp: SetpointRamp, reached_since_s: Option<f64> },
+    Start {
+        climb: Option<(Vector3<f64>, SetpointRamp)>,
+    },
+    Departure {
+        ramp: SetpointRamp,
+        reached_since_s: Option<f64>,
+    },
+    Tracking {
+        ramp: SetpointRamp,
+    },
+    Approach {
+        ramp: SetpointRamp,
+        reached_since_s: Option<f64>,
+    },
     /// `setpoint_z_m` descends; `last_z_m` is the last height seen (or held); the thrust
     /// cut starts at `cut_started_s` and stands at `thrust_scale`.
-    Landing { setpoint_z_m: f64, last_z_m: f64, cut_started_s: Option<f64>, thrust_scale: f64 },
+    Landing {
+        setpoint_z_m: f64,
+        last_z_m: f64,
+        cut_started_s: Option<f64>,
+        thrust_scale: f64,
+    },
     Landed,
     /// Lost in `from` at `since_s` (when the pattern was last seen); `retries` climbs so far.
-    Lost { from: State, since_s: f64, retries: u32 },
+    Lost {
+        from: State,
+        since_s: f64,
+        retries: u32,
+    },
     Manual,
 }
 
@@ -553,7 +572,10 @@ impl Mission {
         let on_deck = matches!(self.state(), State::Idle | State::Landed);
         let switch_takeoff = switched_on && self.cfg.takeoff_on_switch && on_deck;
         let command = inp.command.or(switch_takeoff.then_some(Command::Takeoff)).or_else(|| {
-            (self.auto_takeoff_pending && self.state() == State::Idle && inp.position_m.is_some() && inp.serial_switch_on)
+            (self.auto_takeoff_pending
+                && self.state() == State::Idle
+                && inp.position_m.is_some()
+                && inp.serial_switch_on)
                 .then(|| {
                     self.auto_takeoff_pending = false;
                     Command::Takeoff
@@ -634,8 +656,7 @@ impl Mission {
         let flight = follow(ramp, now);
         // Depart once the climb is nearly done, so that the UAV leaves the deck's ground
         // effect upwards before it moves sideways.
-        let lifted =
-            seen.is_some_and(|p| cfg.skid_height_m(p.z) > cfg.liftoff_height_fraction * cfg.takeoff_height_m);
+        let lifted = seen.is_some_and(|p| cfg.skid_height_m(p.z) > cfg.liftoff_height_fraction * cfg.takeoff_height_m);
         if lifted {
             let lift = Vector3::new(deck.x, deck.y, cfg.tracking_position().z);
             let ramp = self.ramp(lift, cfg.tracking_position());
@@ -678,7 +699,8 @@ impl Mission {
         let w = cfg.approach_waypoint();
         let Phase::Approach { ramp, reached_since_s } = &mut self.phase else { unreachable!("called in approach") };
         let flight = follow(ramp, now);
-        if ramp.reached() && settled(reached_since_s, inp.position_m, w, cfg.reached_tolerance_m, cfg.approach_settle_s, now)
+        if ramp.reached()
+            && settled(reached_since_s, inp.position_m, w, cfg.reached_tolerance_m, cfg.approach_settle_s, now)
         {
             let landing = Phase::Landing { setpoint_z_m: w.z, last_z_m: w.z, cut_started_s: None, thrust_scale: 1.0 };
             *transition = self.go(landing, now, "waypoint W reached");
