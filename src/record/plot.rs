@@ -36,11 +36,16 @@ pub struct FlightLog {
 }
 
 impl FlightLog {
-    /// Parses a log; rows that do not parse (a torn last line) are skipped.
+    /// Parses a log by column name through the `csv` crate (quoted fields such as an
+    /// event text with commas are read whole); rows that do not parse (a torn last line)
+    /// are skipped.
     pub fn parse(text: &str, path: &str) -> Result<FlightLog, PlotError> {
-        let mut lines = text.lines();
-        let header: Vec<&str> = lines.next().ok_or_else(|| PlotError::Empty(path.into()))?.split(',').collect();
-        let idx = |name: &str| header.iter().position(|h| *h == name);
+        let mut reader = csv::ReaderBuilder::new().flexible(true).from_reader(text.as_bytes());
+        let header: Vec<String> = match reader.headers() {
+            Ok(h) if !h.is_empty() => h.iter().map(str::to_string).collect(),
+            _ => return Err(PlotError::Empty(path.into())),
+        };
+        let idx = |name: &str| header.iter().position(|h| h == name);
         let (Some(t_i), Some(s_i)) = (idx("t_s"), idx("state")) else { return Err(PlotError::Format(path.into())) };
         let actual_prefix = if idx("true_x_m").is_some() {
             "true_"
@@ -50,8 +55,8 @@ impl FlightLog {
             return Err(PlotError::Format(path.into()));
         };
         let mut log = FlightLog { t_s: Vec::new(), state: Vec::new(), columns: HashMap::new(), actual_prefix };
-        for line in lines {
-            let f: Vec<&str> = line.split(',').collect();
+        for record in reader.records() {
+            let Ok(f) = record else { continue };
             if f.len() != header.len() {
                 continue;
             }
@@ -60,7 +65,7 @@ impl FlightLog {
             log.state.push(f[s_i].to_string());
             for (i, h) in header.iter().enumerate() {
                 if i != t_i && i != s_i {
-                    log.columns.entry(h.to_string()).or_default().push(f[i].parse().unwrap_or(f64::NAN));
+                    log.columns.entry(h.clone()).or_default().push(f[i].parse().unwrap_or(f64::NAN));
                 }
             }
         }
@@ -210,5 +215,9 @@ mod tests {
         assert_eq!(log.bands(), vec![(0.0, 0.1, "start".to_string()), (0.2, 0.2, "tracking".to_string())]);
         assert!(log.column("set_x_m").unwrap()[0].is_nan());
         assert!(matches!(FlightLog::parse("a,b\n1,2\n", "g.csv"), Err(PlotError::Format(_))));
+        // An event with a comma, quoted by the recorder, stays one field.
+        let text = "t_s,state,x_m,event\n0.0,start,1,\"param A = 1, was 2\"\n0.1,start,2,\n";
+        let log = FlightLog::parse(text, "f.csv").unwrap();
+        assert_eq!(log.column("x_m").unwrap(), [1.0, 2.0]);
     }
 }
