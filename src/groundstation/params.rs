@@ -133,7 +133,7 @@ pub static PARAMS: &[Param] = &[
         },
     },
     int!("FS_LOST_RETRIES", 0.0, 10.0, |t| t.stack.mission.max_retries),
-    real!("FS_LOST_OFF", 1.0, 60.0, |t| t.stack.mission.lost_motors_off_s),
+    real!("FS_LOST_REL", 1.0, 60.0, |t| t.stack.mission.lost_release_s),
     real!("FS_GCS_TIMEOUT", 1.0, 60.0, |t| t.gcs_loss_timeout_s),
     Param {
         name: "FS_GCS_ACTION",
@@ -177,7 +177,11 @@ pub enum SetError {
     Inconsistent { name: &'static str, value: f64, reason: String },
 }
 
+/// Former names still accepted (parameter files saved before a rename, old scripts).
+const FORMER_NAMES: [(&str, &str); 1] = [("FS_LOST_OFF", "FS_LOST_REL")];
+
 pub fn index_of(name: &str) -> Option<usize> {
+    let name = FORMER_NAMES.iter().find(|(old, _)| *old == name).map_or(name, |(_, new)| new);
     PARAMS.iter().position(|p| p.name == name)
 }
 
@@ -274,6 +278,14 @@ mod tests {
                 Err(e) => panic!("{}: {e}", p.name),
             }
         }
+    }
+
+    #[test]
+    fn a_former_name_still_sets_its_parameter() {
+        let mut t = tunables();
+        let i = t.set("FS_LOST_OFF", 12.0).unwrap();
+        assert_eq!(PARAMS[i].name, "FS_LOST_REL");
+        assert_eq!(t.stack.mission.lost_release_s, 12.0);
     }
 
     #[test]

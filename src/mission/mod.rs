@@ -160,8 +160,13 @@ pub struct MissionConfig {
     pub lost_coast_s: f64,
     pub lost_strictness: LostStrictness,
     pub max_retries: u32,
-    /// Lost this long in total: motors off.
-    pub lost_motors_off_s: f64,
+    /// Lost this long in total: serial control is released to the RC pilot (the motors
+    /// are never stopped in the air). Formerly `lost_motors_off_s`, still read.
+    #[serde(alias = "lost_motors_off_s")]
+    pub lost_release_s: f64,
+    /// The skids count as on the deck below this height (a vehicle found with running
+    /// motors there may be stopped; anywhere else it is not).
+    pub on_deck_below_m: f64,
     /// No lift-off within this time after the motors started: motors off.
     pub start_timeout_s: f64,
     /// The take-off counts as lifted off above this fraction of `takeoff_height_m`.
@@ -206,7 +211,8 @@ impl Default for MissionConfig {
             lost_coast_s: 0.4,
             lost_strictness: LostStrictness::HoldAndReacquire,
             max_retries: 2,
-            lost_motors_off_s: 10.0,
+            lost_release_s: 10.0,
+            on_deck_below_m: 0.04,
             start_timeout_s: 6.0,
             liftoff_height_fraction: 0.8,
             departure_settle_s: 0.5,
@@ -269,6 +275,7 @@ impl MissionConfig {
             ("departure_settle_s", self.departure_settle_s),
             ("approach_settle_s", self.approach_settle_s),
             ("landing_overshoot_m", self.landing_overshoot_m),
+            ("on_deck_below_m", self.on_deck_below_m),
             ("lost_climb_thrust_stick", self.lost_climb_thrust_stick),
             ("lost_sink_thrust_stick", self.lost_sink_thrust_stick),
         ] {
@@ -613,7 +620,7 @@ impl Mission {
         }
 
         let flight = match self.phase {
-            Phase::Idle | Phase::Landed => self.on_deck(inp),
+            Phase::Idle | Phase::Landed => self.on_deck(inp, &mut transition),
             Phase::Manual => Flight::Release,
             Phase::Start { .. } => self.start(inp, &mut transition),
             Phase::Departure { .. } => self.departure(inp, &mut transition),
@@ -625,13 +632,29 @@ impl Mission {
         MissionOutput { state: self.state(), flight, transition, refused }
     }
 
-    fn on_deck(&mut self, inp: &MissionInput) -> Flight {
-        if inp.flying {
-            // Motors running without a mission (e.g. after a restart): stop them.
-            self.stopping = true;
-            Flight::StopMotors
-        } else {
-            Flight::Off
+    /// Motors off on the deck; motors running without a mission (a restart in flight, a
+    /// pilot's start) are stopped only where the estimate shows the skids on the deck. In
+    /// the air with the pattern in view the mission takes over at the tracking position;
+    /// without it the RC pilot keeps the vehicle.
+    fn on_deck(&mut self, inp: &MissionInput, transition: &mut Option<Transition>) -> Flight {
+        if !inp.flying {
+            return Flight::Off;
+        }
+        match inp.position_m {
+            Some(p) if self.cfg.skid_height_m(p.z) <= self.cfg.on_deck_below_m => {
+                self.stopping = true;
+                Flight::StopMotors
+            }
+            Some(p) => {
+                *transition = self.begin_tracking(inp, "motors running in the air: taking over at tracking");
+                Flight::Position {
+                    setpoint: p,
+                    velocity: Vector3::zeros(),
+                    acceleration: Vector3::zeros(),
+                    thrust_scale: 1.0,
+                }
+            }
+            None => Flight::Release,
         }
     }
 
@@ -677,7 +700,7 @@ impl Mission {
         if ramp.reached()
             && settled(reached_since_s, inp.position_m, goal, cfg.reached_tolerance_m, cfg.departure_settle_s, now)
         {
-            let ramp = ramp.clone();
+            let ramp = *ramp;
             *transition = self.go(Phase::Tracking { ramp }, now, "tracking position reached");
         }
         flight
@@ -756,9 +779,12 @@ impl Mission {
                 thrust_scale: 1.0,
             };
         }
-        if now - *since_s > cfg.lost_motors_off_s {
-            self.stopping = true;
-            return Flight::StopMotors;
+        let lost_for = now - *since_s;
+        if lost_for > cfg.lost_release_s {
+            // The motors are never stopped in the air: the RC pilot takes the vehicle.
+            let reason = format!("pattern lost for {lost_for:.0} s: released to the RC pilot");
+            *transition = self.go(Phase::Manual, now, reason);
+            return Flight::Release;
         }
         let in_state = now - self.entered_s;
         let sink = Flight::Level { thrust_offset: -cfg.lost_sink_thrust_stick };
@@ -871,14 +897,40 @@ mod tests {
     }
 
     #[test]
-    fn lost_for_long_stops_the_motors() {
+    fn lost_for_long_releases_to_the_pilot_and_never_stops_the_motors_in_the_air() {
         let mut m = Mission::new(MissionConfig { lost_strictness: LostStrictness::Sink, ..cfg() });
         let t0 = fly_to_tracking(&mut m);
         m.step(&input(t0 + 1.0, None, true));
         assert_eq!(m.step(&input(t0 + 2.0, None, true)).flight, Flight::Level { thrust_offset: -150.0 });
-        assert_eq!(m.step(&input(t0 + 20.0, None, true)).flight, Flight::StopMotors);
-        let out = m.step(&input(t0 + 20.5, None, false));
-        assert_eq!(out.state, State::Idle);
+        let out = m.step(&input(t0 + 20.0, None, true));
+        assert_eq!((out.state, out.flight), (State::Manual, Flight::Release));
+        assert!(out.transition.unwrap().reason.contains("released to the RC pilot"));
+        for i in 0..100 {
+            let out = m.step(&input(t0 + 20.0 + i as f64 * 0.1, None, true));
+            assert_eq!(out.flight, Flight::Release, "the pilot keeps the vehicle");
+        }
+        // The pilot lands and stops the motors: back to idle.
+        assert_eq!(m.step(&input(t0 + 40.0, None, false)).state, State::Idle);
+    }
+
+    #[test]
+    fn motors_found_running_are_stopped_only_on_the_deck() {
+        let c = cfg();
+        // A restart in flight with the pattern in view: take over at tracking.
+        let mut m = Mission::new(MissionConfig::default());
+        let out = m.step(&input(0.0, Some(c.tracking_position()), true));
+        assert_eq!(out.state, State::Tracking);
+        assert!(matches!(out.flight, Flight::Position { .. }), "{:?}", out.flight);
+        // In the air without the pattern: the RC pilot keeps it, for as long as it lasts.
+        let mut m = Mission::new(MissionConfig::default());
+        for i in 0..500 {
+            let out = m.step(&input(i as f64 * 0.004, None, true));
+            assert_eq!(out.flight, Flight::Release);
+        }
+        // On the deck: stop them.
+        let mut m = Mission::new(MissionConfig::default());
+        assert_eq!(m.step(&input(0.0, Some(c.landing_position()), true)).flight, Flight::StopMotors);
+        assert_eq!(m.step(&input(0.1, Some(c.landing_position()), false)).state, State::Idle);
     }
 
     #[test]
