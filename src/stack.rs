@@ -190,7 +190,10 @@ impl FlightStack {
                         self.turn_rate.update(frame.t_sample_s, h - e.yaw_rad);
                     }
                 }
-            } else if self.last_valid.is_none() {
+            } else if self.last_valid.is_none() || !vehicle.flying {
+                // A repeat of a good frame: with the motors off (a parked carrier, a static
+                // scene for seconds) it confirms the pattern is still there. In flight a
+                // sensor that keeps repeating is suspect, so repeats do not refresh it.
                 self.last_valid = Some((frame.t_sample_s, *e));
             }
         }
@@ -210,7 +213,8 @@ impl FlightStack {
         if fresh.is_none() && !self.motion.initialised() {
             self.motion.reset();
         }
-        let position = fresh.and(motion.map(|m| m.position_m));
+        // The filtered position, or the fresh estimate itself while the filter starts.
+        let position = fresh.map(|(_, e)| motion.map_or(e.position_m, |m| m.position_m));
         let out = self.mission.step(&MissionInput {
             now_s,
             position_m: position,
@@ -284,4 +288,70 @@ fn centroid_offset(slots: &[Option<Blob>; 4], cam: &crate::estimate::geometry::C
         let m = cam.normalize(su / n, sv / n);
         (m.x.atan(), m.y.atan())
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::estimate::geometry::{body_from_pattern, camera_from_body, CameraModel, Led};
+    use irland_hal::camera::Blob;
+
+    /// The pattern as the camera sees it from `centre` (pattern frame), level, facing it,
+    /// tilted to look at the LEDs' middle.
+    fn frame_from(centre: Vector3<f64>, t_s: f64, repeated: bool) -> FrameInput {
+        let cam = CameraModel::default();
+        let tilt = (centre.z - 0.02).atan2(centre.x);
+        let r = camera_from_body(0.0, tilt) * body_from_pattern(0.0, 0.0, 0.0);
+        let mut slots = [None; 4];
+        for (k, led) in Led::ALL.iter().enumerate() {
+            let p = cam.project(&(r * (led.position_m() - centre))).unwrap();
+            slots[k] = Some(Blob { u_px: p.x.round() as u16, v_px: p.y.round() as u16, size: 3 });
+        }
+        FrameInput {
+            t_sample_s: t_s,
+            slots,
+            repeated,
+            pan_rad: 0.0,
+            tilt_rad: tilt,
+            attitude_rad: Some((0.0, 0.0)),
+            imu_heading_rad: Some(0.0),
+        }
+    }
+
+    #[test]
+    fn a_static_scene_on_the_deck_keeps_the_pattern_in_view() {
+        let cfg = StackConfig::default();
+        let mut stack = FlightStack::new(cfg);
+        let on_pad = cfg.mission.landing_position();
+        let parked = VehicleInput { flying: false, serial_switch_on: true };
+        let first = stack.step(&frame_from(on_pad, 0.0, false), &parked, None, 0.0);
+        assert!(first.estimate.is_ok(), "{:?}", first.estimate);
+        // Two seconds of identical bytes: the sensor of a parked carrier.
+        for i in 1..500 {
+            let t = i as f64 * 0.004;
+            stack.step(&frame_from(on_pad, t, true), &parked, None, t);
+        }
+        let t = 2.0;
+        let out = stack.step(&frame_from(on_pad, t, true), &parked, Some(Command::Takeoff), t);
+        assert_eq!(out.refused, None, "take-off accepted");
+        assert_eq!(out.state, State::Start);
+    }
+
+    #[test]
+    fn in_flight_a_repeating_sensor_goes_stale() {
+        let mut cfg = StackConfig::default();
+        cfg.mission.auto_approach_s = -1.0;
+        let mut stack = FlightStack::new(cfg);
+        let at = cfg.mission.tracking_position();
+        let flying = VehicleInput { flying: true, serial_switch_on: true };
+        // Motors running in the air with the pattern in view: the mission takes over.
+        let out = stack.step(&frame_from(at, 0.0, false), &flying, None, 0.0);
+        assert_eq!(out.state, State::Tracking);
+        let mut last = None;
+        for i in 1..250 {
+            let t = i as f64 * 0.004;
+            last = Some(stack.step(&frame_from(at, t, true), &flying, None, t));
+        }
+        assert_eq!(last.unwrap().state, State::Lost, "one second of repeats is a lost pattern");
+    }
 }
