@@ -654,7 +654,14 @@ impl Mission {
                     thrust_scale: 1.0,
                 }
             }
-            None => Flight::Release,
+            None => {
+                *transition = self.go(
+                    Phase::Manual,
+                    inp.now_s,
+                    "motors running in the air, pattern not in view: released to the RC pilot",
+                );
+                Flight::Release
+            }
         }
     }
 
@@ -921,9 +928,13 @@ mod tests {
         let out = m.step(&input(0.0, Some(c.tracking_position()), true));
         assert_eq!(out.state, State::Tracking);
         assert!(matches!(out.flight, Flight::Position { .. }), "{:?}", out.flight);
-        // In the air without the pattern: the RC pilot keeps it, for as long as it lasts.
+        // In the air without the pattern: the RC pilot keeps it, announced, for as long as
+        // it lasts.
         let mut m = Mission::new(MissionConfig::default());
-        for i in 0..500 {
+        let out = m.step(&input(0.0, None, true));
+        assert_eq!((out.state, out.flight), (State::Manual, Flight::Release));
+        assert!(out.transition.unwrap().reason.contains("released to the RC pilot"));
+        for i in 1..500 {
             let out = m.step(&input(i as f64 * 0.004, None, true));
             assert_eq!(out.flight, Flight::Release);
         }

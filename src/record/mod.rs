@@ -108,16 +108,6 @@ impl FlightRecord {
     }
 }
 
-/// The columns of `flight.csv`, in order.
-pub fn flight_header() -> Vec<String> {
-    let mut w = csv::Writer::from_writer(Vec::new());
-    let blank = FlightRecord::blank(0.0);
-    let _ = w.serialize(&blank);
-    let bytes = w.into_inner().unwrap_or_default();
-    let text = String::from_utf8_lossy(&bytes);
-    text.lines().next().unwrap_or("").split(',').map(str::to_string).collect()
-}
-
 impl FlightRecord {
     /// A row with nothing known yet, at `t_s`.
     pub fn blank(t_s: f64) -> Self {
@@ -285,7 +275,6 @@ mod tests {
         r.flush().unwrap();
         let mut rd = csv::Reader::from_path(r.dir().join("flight.csv")).unwrap();
         let header: Vec<String> = rd.headers().unwrap().iter().map(str::to_string).collect();
-        assert_eq!(header, flight_header());
         let back: FlightRecord = rd.deserialize().next().unwrap().unwrap();
         assert_eq!(back, flight, "the event's comma is quoted, not lost");
         assert_eq!(back.request(), AutopilotRequest::Sticks(sticks));

@@ -144,6 +144,10 @@ impl LinkModel {
 pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOptions) -> FlightResult {
     let mut cfg = cfg.clone();
     cfg.mission.auto_takeoff = true;
+    // The simulated servos are read through the world's potentiometers, never a real ADC.
+    if cfg.servos.feedback == crate::config::FeedbackBackend::Ads1115 {
+        cfg.servos.feedback = crate::config::FeedbackBackend::Sim;
+    }
     let stack_cfg = cfg.stack();
     let (mut world, devices) =
         World::new(scenario, WorldParams::default(), stack_cfg.estimator.camera, stack_cfg.mission, seed);
