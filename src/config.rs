@@ -187,6 +187,16 @@ pub struct AutopilotConfig {
     /// Commands made from fresh camera frames go out at once, at most this often (the
     /// serial budget: docs/performance.md).
     pub max_command_rate_hz: f64,
+    /// Which yaw deflection the low-level firmware takes to switch the motors:
+    /// `directional` (−2047 starts, +2047 stops), `toggle-left`, `toggle-right`. The other
+    /// sign is tried before a gesture is given up.
+    pub motor_gesture: MotorGestureConfig,
+    /// Gesture attempts with the configured sign (as many follow with the other sign).
+    pub gesture_attempts: u32,
+    /// Read LL_STATUS's flightMode word: take off only in attitude mode with the serial
+    /// interface active, release on emergency or a mode change in the air, and check the
+    /// switch bit against the RC channel. Off only for a firmware whose word differs.
+    pub use_flight_mode: bool,
 }
 
 impl Default for AutopilotConfig {
@@ -197,6 +207,30 @@ impl Default for AutopilotConfig {
             baud: 57600,
             command_rate_hz: 50.0,
             max_command_rate_hz: 250.0,
+            motor_gesture: MotorGestureConfig::Directional,
+            gesture_attempts: 2,
+            use_flight_mode: true,
+        }
+    }
+}
+
+/// `autopilot.motor_gesture` (see [`irland_hal::asctec::link::MotorGesture`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MotorGestureConfig {
+    #[default]
+    Directional,
+    ToggleLeft,
+    ToggleRight,
+}
+
+impl From<MotorGestureConfig> for irland_hal::asctec::link::MotorGesture {
+    fn from(g: MotorGestureConfig) -> Self {
+        use irland_hal::asctec::link::MotorGesture;
+        match g {
+            MotorGestureConfig::Directional => MotorGesture::Directional,
+            MotorGestureConfig::ToggleLeft => MotorGesture::ToggleLeft,
+            MotorGestureConfig::ToggleRight => MotorGesture::ToggleRight,
         }
     }
 }
@@ -441,6 +475,12 @@ impl Config {
             return bad("autopilot.command_rate_hz", format!("{} Hz is outside 1–200", self.autopilot.command_rate_hz));
         }
         let c = &self.autopilot;
+        if !(1..=5).contains(&c.gesture_attempts) {
+            return Err(InvalidValue::new(
+                "autopilot.gesture_attempts",
+                format!("{} is not within 1–5", c.gesture_attempts),
+            ));
+        }
         if !(c.max_command_rate_hz >= c.command_rate_hz && c.max_command_rate_hz <= 500.0) {
             return bad(
                 "autopilot.max_command_rate_hz",

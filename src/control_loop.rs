@@ -12,9 +12,9 @@ use irland_hal::asctec::{AutopilotRequest, AutopilotTelemetry};
 use irland_hal::camera::IrFrame;
 use mavlink::dialects::common::MavSeverity;
 
-use crate::config::DaemonConfig;
 use crate::groundstation::{FromControl, Snapshot, ToControl};
-use crate::mission::{Command, State, Transition};
+use crate::mission::{AutopilotStatus, Command, State, Transition};
+use irland_hal::asctec::codec::flight_mode;
 use crate::record::frames::RawFrame;
 use crate::record::FlightRecord;
 use crate::stack::{FlightStack, FrameInput, StackConfig, StackOutput, VehicleInput};
@@ -43,13 +43,22 @@ pub struct TelemetryInput {
     pub attitude_rad: Option<(f64, f64)>,
     /// Inertial heading, counter-clockwise.
     pub heading_rad: Option<f64>,
-    /// Motors running (LL_STATUS).
+    /// Motors running (LL_STATUS `flying` or `motors_on`).
     pub flying: bool,
-    /// The RC's serial-control switch; `None` before the first RC frame.
+    /// The RC's serial-control switch as RC_DATA's channel reads it; `None` before the
+    /// first RC frame.
     pub serial_switch_on: Option<bool>,
+    /// LL_STATUS's flightMode word; `None` before the first status.
+    pub flight_mode: Option<u16>,
+    /// LL_STATUS's `chksum_error` byte.
+    pub chksum_error: Option<u8>,
     pub battery_v: Option<f64>,
     /// Telemetry arrived within the link's time-out.
     pub link_ok: bool,
+    /// Motor gesture attempts that failed, and gestures given up (counters: a change is
+    /// news).
+    pub gesture_attempts_failed: u64,
+    pub gestures_failed: u64,
 }
 
 impl From<&AutopilotTelemetry> for TelemetryInput {
@@ -60,8 +69,12 @@ impl From<&AutopilotTelemetry> for TelemetryInput {
             heading_rad: t.heading_rad(),
             flying: t.flying(),
             serial_switch_on: t.serial_switch_on(),
+            flight_mode: t.flight_mode(),
+            chksum_error: t.ll_status.map(|s| s.chksum_error),
             battery_v: t.battery_v(),
             link_ok: t.link_ok,
+            gesture_attempts_failed: t.gesture_attempts_failed,
+            gestures_failed: t.gestures_failed,
         }
     }
 }
@@ -88,14 +101,20 @@ pub struct LoopConfig {
     pub max_run_s: f64,
     /// No frame for this long: the camera counts as unhealthy.
     pub camera_stale_s: f64,
+    /// Read LL_STATUS's flightMode word (attitude mode, serial active, emergency, the
+    /// switch bit); off for a firmware whose word does not follow the SDK's bits.
+    pub use_flight_mode: bool,
 }
 
-impl From<&DaemonConfig> for LoopConfig {
-    fn from(d: &DaemonConfig) -> Self {
+impl LoopConfig {
+    /// The loop settings of a whole config.
+    pub fn of(cfg: &crate::config::Config) -> Self {
+        let d = &cfg.daemon;
         LoopConfig {
             exit_after_landing: d.exit_after_landing,
             max_run_s: d.max_run_s,
             camera_stale_s: d.camera_stale_ms as f64 / 1000.0,
+            use_flight_mode: cfg.autopilot.use_flight_mode,
         }
     }
 }
@@ -176,6 +195,85 @@ pub struct ControlLoop {
     transitions: Vec<Transition>,
     landing_started_s: Option<f64>,
     camera_errors: u64,
+    autopilot: AutopilotWatch,
+}
+
+/// What the loop remembers of the autopilot's reports, to tell news from repeats.
+#[derive(Debug, Default)]
+struct AutopilotWatch {
+    gesture_attempts_failed: u64,
+    gestures_failed: u64,
+    chksum_error: Option<u8>,
+    /// `LL_STATUS.chksum_error` increments seen.
+    chksum_errors: u64,
+    last_chksum_report_s: Option<f64>,
+    switch_disagreement: bool,
+    status: AutopilotStatus,
+}
+
+/// Reports about the autopilot are repeated at most this often.
+const AUTOPILOT_REPORT_EVERY_S: f64 = 5.0;
+
+impl AutopilotWatch {
+    /// Reads this step's telemetry: the serial switch (both sources must say on), the
+    /// status word, and the news for the ground station.
+    fn update(&mut self, tel: &TelemetryInput, use_flight_mode: bool, now_s: f64, to_gcs: &mut Vec<FromControl>) -> Option<bool> {
+        let mut say = |severity, text: String| {
+            tracing::warn!("{text}");
+            to_gcs.push(FromControl::Text { severity, text });
+        };
+        let mode = tel.flight_mode.filter(|_| use_flight_mode);
+        let status = mode.map_or(
+            if use_flight_mode { AutopilotStatus::default() } else { AutopilotStatus::READY },
+            AutopilotStatus::from_flight_mode,
+        );
+        if status.emergency && !self.status.emergency {
+            say(MavSeverity::MAV_SEVERITY_CRITICAL, "autopilot: emergency mode (RC link lost), serial interface off".into());
+        }
+        if status.known && !status.attitude_mode && (self.status.attitude_mode || !self.status.known) {
+            say(MavSeverity::MAV_SEVERITY_WARNING, "autopilot: not in attitude mode (flight-mode switch)".into());
+        }
+        self.status = status;
+        let bit = mode.map(|m| m & flight_mode::SERIAL_ENABLED != 0);
+        let switch = match (tel.serial_switch_on, bit) {
+            (Some(rc), Some(bit)) => {
+                let disagree = rc != bit;
+                if disagree && !self.switch_disagreement {
+                    let on = |b: bool| if b { "on" } else { "off" };
+                    say(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        format!("serial switch: RC channel 5 reads {}, LL_STATUS reads {}: taken as off", on(rc), on(bit)),
+                    );
+                }
+                self.switch_disagreement = disagree;
+                Some(rc && bit)
+            }
+            (rc, bit) => rc.or(bit),
+        };
+        if tel.gesture_attempts_failed > self.gesture_attempts_failed {
+            say(MavSeverity::MAV_SEVERITY_WARNING, "motor gesture attempt failed: LL_STATUS unchanged, retrying".into());
+        }
+        self.gesture_attempts_failed = tel.gesture_attempts_failed;
+        if let Some(c) = tel.chksum_error {
+            if self.chksum_error.is_some_and(|old| c != old) {
+                self.chksum_errors += u64::from(c.wrapping_sub(self.chksum_error.unwrap_or(c)));
+                if self.last_chksum_report_s.is_none_or(|t| now_s - t >= AUTOPILOT_REPORT_EVERY_S) {
+                    self.last_chksum_report_s = Some(now_s);
+                    let n = self.chksum_errors;
+                    say(MavSeverity::MAV_SEVERITY_WARNING, format!("autopilot: {n} commands with a bad checksum so far"));
+                }
+            }
+            self.chksum_error = Some(c);
+        }
+        switch
+    }
+
+    /// A gesture was given up since the last step.
+    fn gesture_given_up(&mut self, tel: &TelemetryInput) -> bool {
+        let news = tel.gestures_failed > self.gestures_failed;
+        self.gestures_failed = tel.gestures_failed;
+        news
+    }
 }
 
 impl ControlLoop {
@@ -188,6 +286,7 @@ impl ControlLoop {
             transitions: Vec::new(),
             landing_started_s: None,
             camera_errors: 0,
+            autopilot: AutopilotWatch::default(),
         }
     }
 
@@ -236,7 +335,14 @@ impl ControlLoop {
             attitude_rad: tel.attitude_rad.filter(|_| fresh),
             imu_heading_rad: tel.heading_rad.filter(|_| fresh),
         };
-        let vehicle = VehicleInput { flying: tel.flying, serial_switch_on: tel.serial_switch_on.unwrap_or(false) };
+        let mut to_gcs = Vec::new();
+        let switch = self.autopilot.update(&tel, self.cfg.use_flight_mode, now, &mut to_gcs);
+        let vehicle = VehicleInput {
+            flying: tel.flying,
+            serial_switch_on: switch.unwrap_or(false),
+            autopilot: self.autopilot.status,
+            gesture_given_up: self.autopilot.gesture_given_up(&tel),
+        };
 
         // Safe point: between two steps, requests from the ground station take effect.
         let mut event = String::new();
@@ -257,7 +363,6 @@ impl ControlLoop {
         let out = self.stack.step(&frame_input, &vehicle, command.map(|c| c.1), now);
         self.health.update(now, frame.is_some(), input.servo_errors, self.cfg.camera_stale_s);
 
-        let mut to_gcs = Vec::new();
         if let Some((id, cmd)) = command {
             to_gcs.push(FromControl::CommandResult { id, refusal: out.refused.filter(|r| r.command == cmd) });
         }
@@ -371,7 +476,7 @@ mod tests {
 
     #[test]
     fn stale_attitude_is_not_used() {
-        let mut l = ControlLoop::new(StackConfig::default(), LoopConfig::from(&DaemonConfig::default()));
+        let mut l = ControlLoop::new(StackConfig::default(), LoopConfig::of(&crate::config::Config::default()));
         let out = l.step(input(1.0));
         assert_eq!(out.frame.attitude_rad, Some((0.01, -0.02)));
         let mut old = input(2.0);
@@ -382,7 +487,7 @@ mod tests {
 
     #[test]
     fn mount_angles_of_the_frame_win_over_the_servo_feedback_and_are_recorded() {
-        let mut l = ControlLoop::new(StackConfig::default(), LoopConfig::from(&DaemonConfig::default()));
+        let mut l = ControlLoop::new(StackConfig::default(), LoopConfig::of(&crate::config::Config::default()));
         let blob = Some(Blob { u_px: 500, v_px: 400, size: 3 });
         let mut inp = input(1.0);
         inp.camera = CameraInput::Frame(IrFrame {
@@ -401,7 +506,7 @@ mod tests {
 
     #[test]
     fn commands_are_answered_and_the_exit_follows_the_config() {
-        let cfg = LoopConfig { exit_after_landing: false, max_run_s: 5.0, camera_stale_s: 0.04 };
+        let cfg = LoopConfig { exit_after_landing: false, max_run_s: 5.0, camera_stale_s: 0.04, use_flight_mode: true };
         let mut l = ControlLoop::new(StackConfig::default(), cfg);
         let mut inp = input(1.0);
         inp.requests.push(ToControl::Command { id: 7, command: Command::Takeoff });

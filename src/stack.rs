@@ -14,7 +14,9 @@ use crate::control::{ControlConfig, ControlInput, FlightController};
 use crate::estimate::motion::{frame_acceleration, MotionFilter, MotionFilterConfig, MotionState, TurnRateFilter};
 use crate::estimate::{Estimate, EstimateError, Estimator, EstimatorConfig, Observation};
 use crate::invalid::InvalidValue;
-use crate::mission::{Command, Flight, Mission, MissionConfig, MissionInput, Refusal, State, Transition};
+use crate::mission::{
+    AutopilotStatus, Command, Flight, Mission, MissionConfig, MissionInput, Refusal, State, Transition,
+};
 
 /// Everything the stack is tuned by.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -71,6 +73,16 @@ pub struct FrameInput {
 pub struct VehicleInput {
     pub flying: bool,
     pub serial_switch_on: bool,
+    pub autopilot: AutopilotStatus,
+    /// The link gave up a motor gesture since the last step.
+    pub gesture_given_up: bool,
+}
+
+impl VehicleInput {
+    /// A vehicle whose autopilot takes serial commands, motors `flying`.
+    pub fn ready(flying: bool) -> Self {
+        VehicleInput { flying, serial_switch_on: true, autopilot: AutopilotStatus::READY, gesture_given_up: false }
+    }
 }
 
 /// What one step produced.
@@ -220,6 +232,8 @@ impl FlightStack {
             position_m: position,
             flying: vehicle.flying,
             serial_switch_on: vehicle.serial_switch_on,
+            autopilot: vehicle.autopilot,
+            gesture_given_up: vehicle.gesture_given_up,
             command,
         });
         if matches!(out.flight, Flight::Off) {
@@ -250,7 +264,9 @@ impl FlightStack {
                 self.clamp.reset();
                 AutopilotRequest::StopMotors
             }
-            Flight::Position { .. } | Flight::Level { .. } => AutopilotRequest::Sticks(self.clamp.apply(raw, now_s)),
+            Flight::Position { .. } | Flight::Level { .. } | Flight::Liftoff { .. } => {
+                AutopilotRequest::Sticks(self.clamp.apply(raw, now_s))
+            }
         };
         if let AutopilotRequest::Sticks(c) = request {
             self.last_command = c;
@@ -323,7 +339,7 @@ mod tests {
         let cfg = StackConfig::default();
         let mut stack = FlightStack::new(cfg);
         let on_pad = cfg.mission.landing_position();
-        let parked = VehicleInput { flying: false, serial_switch_on: true };
+        let parked = VehicleInput::ready(false);
         let first = stack.step(&frame_from(on_pad, 0.0, false), &parked, None, 0.0);
         assert!(first.estimate.is_ok(), "{:?}", first.estimate);
         // Two seconds of identical bytes: the sensor of a parked carrier.
@@ -343,7 +359,7 @@ mod tests {
         cfg.mission.auto_approach_s = -1.0;
         let mut stack = FlightStack::new(cfg);
         let at = cfg.mission.tracking_position();
-        let flying = VehicleInput { flying: true, serial_switch_on: true };
+        let flying = VehicleInput::ready(true);
         // Motors running in the air with the pattern in view: the mission takes over.
         let out = stack.step(&frame_from(at, 0.0, false), &flying, None, 0.0);
         assert_eq!(out.state, State::Tracking);

@@ -111,7 +111,7 @@ fn the_control_loop_step_allocates_only_on_state_changes() {
     let mut cfg = StackConfig::default();
     cfg.mission.auto_takeoff = true;
     let mut control =
-        ControlLoop::new(cfg, LoopConfig { exit_after_landing: false, max_run_s: 0.0, camera_stale_s: 0.04 });
+        ControlLoop::new(cfg, LoopConfig { exit_after_landing: false, max_run_s: 0.0, camera_stale_s: 0.04, use_flight_mode: true });
     let cam = CameraModel::default();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
     use rand::RngExt;
@@ -142,6 +142,8 @@ fn the_control_loop_step_allocates_only_on_state_changes() {
                 serial_switch_on: Some(true),
                 battery_v: Some(12.0),
                 link_ok: true,
+                flight_mode: Some(0x61),
+                ..TelemetryInput::default()
             },
             servo_rad: (0.0, 0.19),
             servo_errors: 0,

@@ -66,7 +66,8 @@ pub struct ControlConfig {
     /// Use the motion filter's velocity and carrier acceleration (feed-forward); off
     /// flies the paper's pure feedback on the raw estimate.
     pub feed_forward: bool,
-    /// Extra thrust during the take-off, stick units.
+    /// Added to the thrust that lifted the vehicle off the deck to make the first hover
+    /// estimate, stick units (lift-off happens in the deck's ground effect).
     pub takeoff_boost: f64,
     /// Time from a frame's sample to the autopilot acting on the command, seconds.
     pub latency_s: f64,
@@ -139,7 +140,8 @@ pub struct FlightController {
     pid_z: Pid,
     pid_yaw: Pid,
     hover: HoverThrust,
-    boosted: bool,
+    /// The thrust of the last `Liftoff` step, to start the hover estimate from.
+    liftoff_thrust: Option<f64>,
 }
 
 impl FlightController {
@@ -150,7 +152,7 @@ impl FlightController {
             pid_z: Pid::new(cfg.z),
             pid_yaw: Pid::new(cfg.yaw),
             hover: HoverThrust::new(cfg.hover),
-            boosted: false,
+            liftoff_thrust: None,
             cfg,
         }
     }
@@ -176,7 +178,7 @@ impl FlightController {
             p.reset();
         }
         self.hover = HoverThrust::new(self.cfg.hover);
-        self.boosted = false;
+        self.liftoff_thrust = None;
     }
 
     fn sticks(&self, pitch_deg: f64, roll_deg: f64, yaw_dps: f64, thrust: f64) -> CtrlInput {
@@ -210,6 +212,12 @@ impl FlightController {
                 _ => self.level(0.0, inp.carrier_turn_rate_rps),
             },
             Flight::Level { thrust_offset } => self.level(thrust_offset, inp.carrier_turn_rate_rps),
+            Flight::Liftoff { thrust_fraction } => {
+                // On the deck: level, no yaw, the searched thrust; the PIDs stay at rest.
+                let thrust = self.cfg.hover.initial * thrust_fraction;
+                self.liftoff_thrust = Some(thrust);
+                self.sticks(0.0, 0.0, 0.0, thrust)
+            }
             Flight::Off | Flight::StartMotors | Flight::StopMotors | Flight::Release => {
                 self.reset();
                 CtrlInput::default()
@@ -252,9 +260,9 @@ impl FlightController {
         let pitch = -(a_fwd / GRAVITY_MPS2).atan();
         let roll = (a_right / GRAVITY_MPS2).atan();
 
-        if !self.boosted {
-            self.hover.set(self.hover.value() + self.cfg.takeoff_boost);
-            self.boosted = true;
+        if let Some(t) = self.liftoff_thrust.take() {
+            // Just lifted off: the thrust that did it is the first hover estimate.
+            self.hover.set(t + self.cfg.takeoff_boost);
         }
         let t_h = self.hover.step(e.z, adapt, now);
         let z_cmd = self.pid_z.step(e.z, ff.then_some(sp_vel.z - m.velocity_mps.z), now);

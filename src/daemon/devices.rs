@@ -101,6 +101,8 @@ pub fn link_config(cfg: &Config) -> LinkConfig {
         command_rate_hz: cfg.autopilot.command_rate_hz,
         max_command_rate_hz: cfg.autopilot.max_command_rate_hz,
         baud: cfg.autopilot.baud,
+        motor_gesture: cfg.autopilot.motor_gesture.into(),
+        gesture_attempts: cfg.autopilot.gesture_attempts,
         ..LinkConfig::default()
     }
 }

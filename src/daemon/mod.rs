@@ -193,7 +193,7 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Res
     let (record_dir, recorder) = recorder.unzip();
     let cpu_start = metrics::cpu_seconds();
     let task = ControlTask {
-        control: ControlLoop::new(tunables.stack, LoopConfig::from(&cfg.daemon)),
+        control: ControlLoop::new(tunables.stack, LoopConfig::of(&cfg)),
         dev,
         gcs,
         recorder,

@@ -167,8 +167,21 @@ pub struct MissionConfig {
     /// The skids count as on the deck below this height (a vehicle found with running
     /// motors there may be stopped; anywhere else it is not).
     pub on_deck_below_m: f64,
-    /// No lift-off within this time after the motors started: motors off.
+    /// Motors running this long without the pattern in view to search the thrust with:
+    /// stopped on the deck (released to the pilot where the deck is not seen).
     pub start_timeout_s: f64,
+    /// Take-off thrust search, in fractions of the configured hover thrust
+    /// (`control.hover.initial`): the thrust ramps from `takeoff_search_from` at
+    /// `takeoff_search_rate_per_s` until lift-off is seen…
+    pub takeoff_search_from: f64,
+    pub takeoff_search_rate_per_s: f64,
+    /// …up to this ceiling, held `takeoff_ceiling_hold_s`; then once more up to the
+    /// retry ceiling before the motors are stopped (a battery too tired to fly).
+    pub takeoff_ceiling: f64,
+    pub takeoff_retry_ceiling: f64,
+    pub takeoff_ceiling_hold_s: f64,
+    /// Lifted off: the camera this far above where it sat on the deck.
+    pub liftoff_detect_m: f64,
     /// The take-off counts as lifted off above this fraction of `takeoff_height_m`.
     pub liftoff_height_fraction: f64,
     /// The tracking position counts as reached after staying within tolerance this long.
@@ -214,6 +227,12 @@ impl Default for MissionConfig {
             lost_release_s: 10.0,
             on_deck_below_m: 0.04,
             start_timeout_s: 6.0,
+            takeoff_search_from: 0.65,
+            takeoff_search_rate_per_s: 0.3,
+            takeoff_ceiling: 1.3,
+            takeoff_retry_ceiling: 1.6,
+            takeoff_ceiling_hold_s: 1.0,
+            liftoff_detect_m: 0.02,
             liftoff_height_fraction: 0.8,
             departure_settle_s: 0.5,
             approach_settle_s: 0.3,
@@ -265,6 +284,9 @@ impl MissionConfig {
             ("thrust_cut_step_fraction", self.thrust_cut_step_fraction),
             ("thrust_cut_step_s", self.thrust_cut_step_s),
             ("lost_climb_per_retry_s", self.lost_climb_per_retry_s),
+            ("takeoff_search_from", self.takeoff_search_from),
+            ("takeoff_search_rate_per_s", self.takeoff_search_rate_per_s),
+            ("liftoff_detect_m", self.liftoff_detect_m),
         ];
         for (k, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -291,6 +313,15 @@ impl MissionConfig {
             if !(0.0..=1.0).contains(&v) {
                 return Err(InvalidValue::new(format!("mission.{k}"), format!("{v} is not a fraction within 0–1")));
             }
+        }
+        if !(self.takeoff_search_from < self.takeoff_ceiling
+            && self.takeoff_ceiling <= self.takeoff_retry_ceiling
+            && self.takeoff_retry_ceiling <= 2.0)
+        {
+            return Err(InvalidValue::new(
+                "mission.takeoff_ceiling",
+                "need takeoff_search_from < takeoff_ceiling <= takeoff_retry_ceiling <= 2",
+            ));
         }
         if self.tracking_x_m > 2.5 {
             return Err(InvalidValue::new(
@@ -322,8 +353,71 @@ pub enum Flight {
     Position { setpoint: Vector3<f64>, velocity: Vector3<f64>, acceleration: Vector3<f64>, thrust_scale: f64 },
     /// No position information: level attitude, hover thrust plus `thrust_offset`.
     Level { thrust_offset: f64 },
+    /// On the deck, searching the lift-off thrust: level, this fraction of the
+    /// configured hover thrust. The first `Position` after it starts from the thrust that
+    /// lifted the vehicle.
+    Liftoff { thrust_fraction: f64 },
     /// Hand control back to the RC pilot and keep out of the way.
     Release,
+}
+
+/// What the autopilot's LL_STATUS flightMode word says about serial control
+/// (`ref/asctec-hl-protocol.md` §4.2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct AutopilotStatus {
+    /// A status word has arrived.
+    pub known: bool,
+    /// Attitude mode: the sticks are angles and thrust (in height or GPS mode they are
+    /// rates and velocities, which the controllers do not fly).
+    pub attitude_mode: bool,
+    /// Serial commands reach the low level (0x40).
+    pub serial_active: bool,
+    /// RC link lost: the low level runs its emergency procedure, serial disabled (0x80).
+    pub emergency: bool,
+}
+
+impl AutopilotStatus {
+    /// All well (for a firmware whose status word is not read).
+    pub const READY: AutopilotStatus =
+        AutopilotStatus { known: true, attitude_mode: true, serial_active: true, emergency: false };
+
+    /// The bits of a flightMode word; the low three bits read as ETH reads them
+    /// (0x01 attitude, 0x03 height, 0x07 GPS).
+    pub fn from_flight_mode(mode: u16) -> Self {
+        AutopilotStatus {
+            known: true,
+            attitude_mode: mode & 0x07 == 0x01,
+            serial_active: mode & 0x40 != 0,
+            emergency: mode & 0x80 != 0,
+        }
+    }
+
+    /// Why a take-off cannot start now.
+    fn not_ready(&self) -> Option<&'static str> {
+        if !self.known {
+            Some("no status from the autopilot")
+        } else if self.emergency {
+            Some("autopilot in emergency mode (RC link lost)")
+        } else if !self.attitude_mode {
+            Some("autopilot not in attitude mode (flight-mode switch)")
+        } else if !self.serial_active {
+            Some("autopilot serial interface not active")
+        } else {
+            None
+        }
+    }
+
+    /// Why serial control in the air must end: the low level no longer flies what the
+    /// stack sends.
+    fn lost_in_air(&self) -> Option<&'static str> {
+        if self.emergency {
+            Some("autopilot emergency (RC link lost): released to its emergency procedure and the RC pilot")
+        } else if self.known && !self.attitude_mode {
+            Some("flight-mode switch left attitude mode: released to the RC pilot")
+        } else {
+            None
+        }
+    }
 }
 
 /// One step's input.
@@ -332,9 +426,12 @@ pub struct MissionInput {
     pub now_s: f64,
     /// Estimated camera position (filtered, at `now_s`), if the pattern is tracked.
     pub position_m: Option<Vector3<f64>>,
-    /// Motors running (LL_STATUS.flying).
+    /// Motors running (LL_STATUS).
     pub flying: bool,
     pub serial_switch_on: bool,
+    pub autopilot: AutopilotStatus,
+    /// The link gave up a motor gesture since the last step (every attempt failed).
+    pub gesture_given_up: bool,
     pub command: Option<Command>,
 }
 
@@ -344,6 +441,9 @@ pub struct Transition {
     pub from: State,
     pub to: State,
     pub reason: String,
+    /// The operator must act (motors the daemon could not stop, a vehicle handed over
+    /// unasked): the ground station raises it as critical.
+    pub alarm: bool,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -359,9 +459,10 @@ pub struct MissionOutput {
 #[derive(Debug, Clone)]
 enum Phase {
     Idle,
-    /// Motors starting; once they run, `climb` lifts off the deck: where it started and
-    /// the ramp up to the take-off height.
+    /// Motors starting; once they run, `search` finds the lift-off thrust, then `climb`
+    /// lifts off the deck: where it started and the ramp up to the take-off height.
     Start {
+        search: Option<ThrustSearch>,
         climb: Option<(Vector3<f64>, SetpointRamp)>,
     },
     Departure {
@@ -407,6 +508,22 @@ impl Phase {
             Phase::Manual => State::Manual,
         }
     }
+}
+
+/// The take-off's thrust search on the deck.
+#[derive(Debug, Clone, Copy)]
+struct ThrustSearch {
+    /// Motors found running.
+    since_s: f64,
+    /// Thrust now, fraction of the configured hover thrust.
+    fraction: f64,
+    ceiling: f64,
+    at_ceiling_since_s: Option<f64>,
+    /// Camera height on the deck (the first position seen).
+    deck_z_m: Option<f64>,
+    /// Steps in a row seen above the lift-off height.
+    above: u32,
+    last_s: f64,
 }
 
 /// Position control along a ramp at `now_s`.
@@ -482,7 +599,18 @@ impl Mission {
         let from = self.phase.state();
         self.phase = to;
         self.entered_s = now_s;
-        Some(Transition { at_s: now_s, from, to: self.phase.state(), reason: reason.into() })
+        Some(Transition { at_s: now_s, from, to: self.phase.state(), reason: reason.into(), alarm: false })
+    }
+
+    /// Hands the vehicle to the RC pilot, raising an alarm.
+    fn release(&mut self, now_s: f64, reason: impl Into<String>) -> Option<Transition> {
+        self.stopping = false;
+        self.go(Phase::Manual, now_s, reason).map(|t| Transition { alarm: true, ..t })
+    }
+
+    /// The estimate shows the skids on the deck: the only place the motors may stop.
+    fn on_the_deck(&self, inp: &MissionInput) -> bool {
+        inp.position_m.is_some_and(|p| self.cfg.skid_height_m(p.z) <= self.cfg.on_deck_below_m)
     }
 
     fn ramp(&self, from: Vector3<f64>, to: Vector3<f64>) -> SetpointRamp {
@@ -496,21 +624,28 @@ impl Mission {
         let later = |reason| Some(Refusal { command: cmd, reason, retry_later: true });
         let high = inp.position_m.is_some_and(|p| self.cfg.skid_height_m(p.z) > self.cfg.blind_landing_below_m);
         match (cmd, state) {
-            (Command::Disarm, s) if s.airborne() || s == State::Idle || s == State::Landed => {
+            (Command::Disarm, State::Manual) => (None, deny("the RC pilot has control")),
+            (Command::Disarm, _) if !inp.flying => (None, None),
+            (Command::Disarm, _) if self.on_the_deck(inp) => {
                 self.stopping = true;
                 (None, None)
             }
-            (Command::Disarm, _) => (None, deny("the RC pilot has control")),
+            (Command::Disarm, _) => {
+                (self.release(now, "disarm in the air: released to the RC pilot (motors stop only on the deck)"), None)
+            }
             (Command::Takeoff, State::Idle | State::Landed) => {
                 if !inp.serial_switch_on {
                     return (None, later("serial switch on the RC is off"));
+                }
+                if let Some(why) = inp.autopilot.not_ready() {
+                    return (None, later(why));
                 }
                 if inp.position_m.is_none() {
                     return (None, later("pattern not in view"));
                 }
                 self.stopping = false;
                 self.approach_held = false;
-                (self.go(Phase::Start { climb: None }, now, "take-off commanded"), None)
+                (self.go(Phase::Start { search: None, climb: None }, now, "take-off commanded"), None)
             }
             (Command::Takeoff, State::Start | State::Departure | State::Tracking) => (None, None), // idempotent
             (Command::Takeoff, _) => (None, deny("not on the deck")),
@@ -570,7 +705,13 @@ impl Mission {
         if !inp.serial_switch_on && state != State::Manual && (state.airborne() || inp.flying) {
             transition = self.go(Phase::Manual, now, "RC serial switch turned off: pilot has control");
         }
-        if self.state() == State::Manual && inp.serial_switch_on && !inp.flying {
+        let state = self.state();
+        if let Some(why) = inp.autopilot.lost_in_air() {
+            if state != State::Manual && (state.airborne() || inp.flying) {
+                transition = self.release(now, why);
+            }
+        }
+        if self.state() == State::Manual && inp.serial_switch_on && !inp.flying && inp.autopilot.not_ready().is_none() {
             transition = self.go(Phase::Idle, now, "serial switch on with motors off");
         }
 
@@ -594,6 +735,10 @@ impl Mission {
             refused = r;
         }
 
+        if self.stopping && inp.flying && inp.gesture_given_up {
+            // Never leave the motors running silently.
+            transition = self.release(now, "motors could not be stopped (every gesture failed): released to the RC pilot, stop them from the RC");
+        }
         if self.stopping {
             if inp.flying {
                 return MissionOutput { state: self.state(), flight: Flight::StopMotors, transition, refused };
@@ -611,7 +756,8 @@ impl Mission {
         let blind_ok = matches!(self.phase, Phase::Landing { last_z_m, .. }
             if self.cfg.skid_height_m(last_z_m) < self.cfg.blind_landing_below_m);
         let state = self.state();
-        if matches!(state, State::Departure | State::Tracking | State::Approach | State::Landing)
+        let climbing = matches!(self.phase, Phase::Start { climb: Some(_), .. });
+        if (climbing || matches!(state, State::Departure | State::Tracking | State::Approach | State::Landing))
             && lost_for > self.cfg.lost_coast_s
             && !blind_ok
         {
@@ -667,36 +813,95 @@ impl Mission {
 
     fn start(&mut self, inp: &MissionInput, transition: &mut Option<Transition>) -> Flight {
         let (now, cfg) = (inp.now_s, self.cfg);
-        let timed_out = now - self.entered_s > cfg.start_timeout_s;
         if !inp.flying {
-            if timed_out {
-                *transition = self.go(Phase::Idle, now, "motors did not start");
+            if inp.gesture_given_up {
+                *transition = self.go(Phase::Idle, now, "motors did not start (every gesture failed)");
                 return Flight::Off;
             }
             return Flight::StartMotors;
         }
         let seen = inp.position_m;
-        let Phase::Start { climb } = &mut self.phase else { unreachable!("called in start") };
-        let (deck, ramp) = climb.get_or_insert_with(|| {
-            let start = seen.unwrap_or(cfg.landing_position());
-            let deck = Vector3::new(start.x, start.y, cfg.landed_camera_z_m());
-            let lift = Vector3::new(deck.x, deck.y, cfg.tracking_position().z);
-            (deck, SetpointRamp::new(deck, lift, cfg.ramp_speed_mps, cfg.ramp_accel_mps2))
-        });
-        let flight = follow(ramp, now);
+        let Phase::Start { search, climb } = &mut self.phase else { unreachable!("called in start") };
+        if climb.is_none() {
+            let s = search.get_or_insert(ThrustSearch {
+                since_s: now,
+                fraction: cfg.takeoff_search_from,
+                ceiling: cfg.takeoff_ceiling,
+                at_ceiling_since_s: None,
+                deck_z_m: None,
+                above: 0,
+                last_s: now,
+            });
+            let dt = (now - s.last_s).clamp(0.0, 0.1);
+            s.last_s = now;
+            if let Some(p) = seen {
+                let deck = *s.deck_z_m.get_or_insert(p.z);
+                s.above = if p.z - deck > cfg.liftoff_detect_m { s.above + 1 } else { 0 };
+                // The thrust rises only while the pattern is in view to see the lift-off.
+                s.fraction = (s.fraction + cfg.takeoff_search_rate_per_s * dt).min(s.ceiling);
+            }
+            if s.above >= 2 {
+                let p = seen.expect("counted on a position");
+                let deck = Vector3::new(p.x, p.y, s.deck_z_m.unwrap_or(p.z));
+                let lift = Vector3::new(p.x, p.y, deck.z + cfg.takeoff_height_m);
+                *climb = Some((deck, SetpointRamp::new(p, lift, cfg.ramp_speed_mps, cfg.ramp_accel_mps2)));
+                let why = format!("lifted off at {:.0} % of the configured hover thrust", s.fraction * 100.0);
+                tracing::info!("{why}");
+            } else {
+                let fraction = s.fraction;
+                let on_deck = seen.zip(s.deck_z_m).is_some_and(|(p, d)| p.z - d <= cfg.liftoff_detect_m);
+                if s.fraction >= s.ceiling {
+                    let since = *s.at_ceiling_since_s.get_or_insert(now);
+                    if now - since >= cfg.takeoff_ceiling_hold_s {
+                        if s.ceiling < cfg.takeoff_retry_ceiling {
+                            let reason = format!(
+                                "no lift-off at {:.0} % of the hover thrust: trying up to {:.0} %",
+                                s.ceiling * 100.0,
+                                cfg.takeoff_retry_ceiling * 100.0
+                            );
+                            s.ceiling = cfg.takeoff_retry_ceiling;
+                            s.at_ceiling_since_s = None;
+                            let phase = Phase::Start { search: Some(*s), climb: None };
+                            *transition = self.go(phase, now, reason);
+                        } else {
+                            let reason = format!(
+                                "no lift-off at {:.0} % of the hover thrust (battery or payload?): stopping motors",
+                                s.ceiling * 100.0
+                            );
+                            return self.give_up_takeoff(on_deck, now, transition, reason);
+                        }
+                    }
+                } else if seen.is_none() && now - s.since_s > cfg.start_timeout_s {
+                    let reason = "no pattern in view to find the lift-off thrust".to_string();
+                    return self.give_up_takeoff(on_deck, now, transition, reason);
+                }
+                return Flight::Liftoff { thrust_fraction: fraction };
+            }
+        }
+        let Phase::Start { climb: Some((deck, ramp)), .. } = &mut self.phase else { unreachable!("climbing") };
+        let (deck, flight) = (*deck, follow(ramp, now));
         // Depart once the climb is nearly done, so that the UAV leaves the deck's ground
         // effect upwards before it moves sideways.
-        let lifted = seen.is_some_and(|p| cfg.skid_height_m(p.z) > cfg.liftoff_height_fraction * cfg.takeoff_height_m);
+        let lifted = seen.is_some_and(|p| p.z - deck.z > cfg.liftoff_height_fraction * cfg.takeoff_height_m);
         if lifted {
             let lift = Vector3::new(deck.x, deck.y, cfg.tracking_position().z);
-            let ramp = self.ramp(lift, cfg.tracking_position());
+            let ramp = self.ramp(seen.unwrap_or(lift), cfg.tracking_position());
             *transition = self.go(Phase::Departure { ramp, reached_since_s: None }, now, "lifted off the deck");
-        } else if timed_out {
-            self.stopping = true;
-            *transition = self.go(Phase::Idle, now, "no lift-off: stopping motors");
-            return Flight::StopMotors;
         }
         flight
+    }
+
+    /// The take-off found no thrust that lifts: motors off where the estimate shows the
+    /// vehicle still on the deck, else (the deck not seen) the RC pilot takes it.
+    fn give_up_takeoff(&mut self, on_deck: bool, now_s: f64, transition: &mut Option<Transition>, reason: String) -> Flight {
+        if on_deck {
+            self.stopping = true;
+            *transition = self.go(Phase::Idle, now_s, reason);
+            Flight::StopMotors
+        } else {
+            *transition = self.release(now_s, format!("{reason}; deck not seen: released to the RC pilot"));
+            Flight::Release
+        }
     }
 
     fn departure(&mut self, inp: &MissionInput, transition: &mut Option<Transition>) -> Flight {
@@ -773,7 +978,7 @@ impl Mission {
         let Phase::Lost { from, since_s, retries } = &mut self.phase else { unreachable!("called in lost") };
         if let Some(p) = inp.position_m {
             *transition = match *from {
-                State::Departure => {
+                State::Start | State::Departure => {
                     let ramp = self.ramp(p, cfg.tracking_position());
                     self.go(Phase::Departure { ramp, reached_since_s: None }, now, "pattern reacquired")
                 }
@@ -815,7 +1020,15 @@ mod tests {
     use super::*;
 
     fn input(now: f64, pos: Option<Vector3<f64>>, flying: bool) -> MissionInput {
-        MissionInput { now_s: now, position_m: pos, flying, serial_switch_on: true, command: None }
+        MissionInput {
+            now_s: now,
+            position_m: pos,
+            flying,
+            serial_switch_on: true,
+            autopilot: AutopilotStatus::READY,
+            gesture_given_up: false,
+            command: None,
+        }
     }
 
     fn cfg() -> MissionConfig {

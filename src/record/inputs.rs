@@ -5,7 +5,8 @@
 //! Columns: `step,now_s,camera` (`frame|error|missing`), the frame (`t_sample_s`, the four
 //! slots `x1,y1,s1…` with `1023,1023,15` for an empty slot as in `frames.csv`, `repeated`,
 //! `mount_pan_rad,mount_tilt_rad`), the telemetry (`imu_t_s,roll_rad,pitch_rad,
-//! heading_rad,flying,serial_switch,battery_v,link_ok`), the servo feedback
+//! heading_rad,flying,serial_switch,battery_v,link_ok,flight_mode,chksum_error,
+//! gesture_attempts_failed,gestures_failed`), the servo feedback
 //! (`servo_pan_rad,servo_tilt_rad,servo_errors`) and the ground-station requests applied
 //! before the step (`requests`: `cmd:ID:NAME` and `param:NAME=VALUE`, `;`-separated).
 
@@ -59,6 +60,16 @@ pub struct InputRecord {
     pub serial_switch: Option<u8>,
     pub battery_v: Option<f64>,
     pub link_ok: u8,
+    /// LL_STATUS's flightMode word and `chksum_error` byte.
+    #[serde(default)]
+    pub flight_mode: Option<u16>,
+    #[serde(default)]
+    pub chksum_error: Option<u8>,
+    /// The link's motor-gesture counters.
+    #[serde(default)]
+    pub gesture_attempts_failed: u64,
+    #[serde(default)]
+    pub gestures_failed: u64,
     pub servo_pan_rad: f64,
     pub servo_tilt_rad: f64,
     pub servo_errors: u64,
@@ -150,6 +161,10 @@ impl InputRecord {
             serial_switch: t.serial_switch_on.map(u8::from),
             battery_v: t.battery_v,
             link_ok: t.link_ok as u8,
+            flight_mode: t.flight_mode,
+            chksum_error: t.chksum_error,
+            gesture_attempts_failed: t.gesture_attempts_failed,
+            gestures_failed: t.gestures_failed,
             servo_pan_rad: input.servo_rad.0,
             servo_tilt_rad: input.servo_rad.1,
             servo_errors: input.servo_errors,
@@ -197,6 +212,10 @@ impl InputRecord {
                 serial_switch_on: self.serial_switch.map(|s| s != 0),
                 battery_v: self.battery_v,
                 link_ok: self.link_ok != 0,
+                flight_mode: self.flight_mode,
+                chksum_error: self.chksum_error,
+                gesture_attempts_failed: self.gesture_attempts_failed,
+                gestures_failed: self.gestures_failed,
             },
             servo_rad: (self.servo_pan_rad, self.servo_tilt_rad),
             servo_errors: self.servo_errors,
@@ -254,6 +273,10 @@ mod tests {
                 serial_switch_on: Some(false),
                 battery_v: Some(11.9),
                 link_ok: true,
+                flight_mode: Some(0x61),
+                chksum_error: Some(3),
+                gesture_attempts_failed: 2,
+                gestures_failed: 1,
             },
             servo_rad: (0.2, std::f64::consts::PI / 7.0),
             servo_errors: 3,

@@ -154,7 +154,7 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
     let mut camera = devices::sim_camera(&cfg, &devices);
     let mut servos = devices::sim_servos(&cfg, &devices).expect("the sim feedback backend opens nothing");
     let _ = servos.safe_pose(0.0);
-    let loop_cfg = LoopConfig { exit_after_landing: false, max_run_s: 0.0, ..LoopConfig::from(&cfg.daemon) };
+    let loop_cfg = LoopConfig { exit_after_landing: false, max_run_s: 0.0, ..LoopConfig::of(&cfg) };
     let mut control = ControlLoop::new(stack_cfg, loop_cfg);
     let link = devices::link_config(&cfg);
     let mut wire = LinkModel::default();

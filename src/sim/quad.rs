@@ -36,6 +36,14 @@ pub struct QuadParams {
     pub yaw_mdps_per_stick: f64,
 }
 
+impl QuadParams {
+    /// The take-off mass that hovers at `stick` (0…4095) on a full battery: thrust grows
+    /// with the square of the command, `max_thrust_n` at full stick.
+    pub fn mass_for_hover_stick(stick: f64, max_thrust_n: f64) -> f64 {
+        (stick / 4095.0).powi(2) * max_thrust_n / GRAVITY_MPS2
+    }
+}
+
 impl Default for QuadParams {
     fn default() -> Self {
         QuadParams {
@@ -236,6 +244,13 @@ mod tests {
     fn hover_stick(q: &Quad) -> i16 {
         let frac = (q.weight_n() / q.params.max_thrust_n).sqrt() * q.battery.full_v / q.battery_v;
         (frac * 4095.0).round() as i16
+    }
+
+    #[test]
+    fn the_mass_for_a_hover_stick_hovers_at_that_stick() {
+        let p = QuadParams { mass_kg: QuadParams::mass_for_hover_stick(2500.0, 24.0), ..QuadParams::default() };
+        let q = Quad::new(p, BatteryParams::default(), 1.0);
+        assert!((hover_stick(&q) as f64 - 2500.0 * q.battery.full_v / q.battery_v).abs() <= 1.0);
     }
 
     #[test]

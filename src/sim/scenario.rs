@@ -77,12 +77,14 @@ pub struct WorldScenario {
     pub gust_mps: f64,
     /// State of charge at take-off, 0..1.
     pub battery_start: f64,
+    /// Take-off mass with payload, kg; 0: the airframe's own (`QuadParams`, 0.68 kg).
+    pub mass_kg: f64,
 }
 
 impl Default for WorldScenario {
     fn default() -> Self {
         // 0.05 m/s of indoor air movement (ASHRAE calls < 0.15 m/s still air).
-        WorldScenario { wind_mps: 0.0, gust_mps: 0.05, battery_start: 1.0 }
+        WorldScenario { wind_mps: 0.0, gust_mps: 0.05, battery_start: 1.0, mass_kg: 0.0 }
     }
 }
 
@@ -213,6 +215,7 @@ impl Scenario {
             ("world.wind_mps", self.world.wind_mps, 0.0, 10.0),
             ("world.gust_mps", self.world.gust_mps, 0.0, 10.0),
             ("world.battery_start", self.world.battery_start, 0.05, 1.0),
+            ("world.mass_kg", self.world.mass_kg, 0.0, 1.5),
             ("faults.i2c_error_rate", self.faults.i2c_error_rate, 0.0, 1.0),
             ("faults.serial_byte_error_rate", self.faults.serial_byte_error_rate, 0.0, 0.1),
             ("faults.camera_stall_s", self.faults.camera_stall_s, 0.0, 60.0),

@@ -130,7 +130,11 @@ impl World {
     ) -> (World, Devices) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let carrier = Carrier::new(params.carrier, scenario.carrier);
-        let mut quad = Quad::new(params.quad, params.battery, scenario.world.battery_start);
+        let mut quad_params = params.quad;
+        if scenario.world.mass_kg > 0.0 {
+            quad_params.mass_kg = scenario.world.mass_kg;
+        }
+        let mut quad = Quad::new(quad_params, params.battery, scenario.world.battery_start);
         let pad = mission.landing_position();
         quad.position_w = carrier.pattern_to_world(&pad);
         quad.heading_rad = carrier.heading_rad;

@@ -27,12 +27,45 @@ pub struct EmulatorConfig {
     pub gesture_hold_s: f64,
     /// The RC pilot's thrust stick while serial control is not in effect (0…4095).
     pub rc_thrust: i16,
+    /// How this firmware reads the start/stop gesture (the sources disagree).
+    pub gesture_firmware: GestureFirmware,
 }
 
 impl Default for EmulatorConfig {
     fn default() -> Self {
-        EmulatorConfig { command_timeout_s: 0.2, gesture_hold_s: 0.5, rc_thrust: 0 }
+        EmulatorConfig {
+            command_timeout_s: 0.2,
+            gesture_hold_s: 0.5,
+            rc_thrust: 0,
+            gesture_firmware: GestureFirmware::Directional,
+        }
     }
+}
+
+/// The motor gestures a low-level firmware may take (`ref/asctec-hl-protocol.md` §6.2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum GestureFirmware {
+    /// Yaw −2047 starts, +2047 stops (the HL SDK 2.0 example).
+    #[default]
+    Directional,
+    /// Only yaw −2047 acts, and toggles (ccny, Clearpath).
+    ToggleLeft,
+    /// Only yaw +2047 acts, and toggles (ETH HLP).
+    ToggleRight,
+    /// Either full deflection toggles.
+    ToggleEither,
+}
+
+/// The RC's flight-mode switch (channel 6).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ModeSwitch {
+    /// Attitude ("ACC") mode: sticks are angles and thrust.
+    #[default]
+    Attitude,
+    /// Height control: thrust is a climb rate.
+    Height,
+    /// GPS position control: pitch/roll are velocities.
+    Gps,
 }
 
 /// Injected link faults.
@@ -91,6 +124,13 @@ pub struct EmulatorCore {
     pub vehicle: VehicleState,
     /// The RC's serial switch.
     pub serial_switch_on: bool,
+    /// The RC's flight-mode switch.
+    pub mode_switch: ModeSwitch,
+    /// The RC link is lost: emergency mode, the serial interface disabled.
+    pub rc_link_lost: bool,
+    /// RC_DATA's serial-switch channel reads the other way than the switch (a remapped
+    /// channel on the transmitter).
+    pub rc_channel_inverted: bool,
     /// Faults injected on the link.
     pub faults: LinkFaults,
     motors_on: bool,
@@ -114,6 +154,9 @@ impl EmulatorCore {
             rx: BytesMut::with_capacity(256),
             vehicle: VehicleState { battery_v: 12.4, ..Default::default() },
             serial_switch_on: true,
+            mode_switch: ModeSwitch::Attitude,
+            rc_link_lost: false,
+            rc_channel_inverted: false,
             faults: LinkFaults::default(),
             motors_on: false,
             last_ctrl: None,
@@ -151,8 +194,9 @@ impl EmulatorCore {
         }
     }
 
+    /// Serial commands are taken: switch on, RC link up, a command recently.
     fn serial_active(&self, now_s: f64) -> bool {
-        self.serial_switch_on && self.last_ctrl.is_some_and(|(_, t)| now_s - t <= self.cfg.command_timeout_s)
+        self.serial_switch_on && !self.rc_link_lost && self.last_ctrl.is_some_and(|(_, t)| now_s - t <= self.cfg.command_timeout_s)
     }
 
     /// Feeds bytes from the host; returns the bytes the autopilot sends back.
@@ -191,11 +235,18 @@ impl EmulatorCore {
             encode_frame(descriptor, payload, out);
         };
         if mask & poll::LL_STATUS != 0 {
-            let mut mode = 0x01; // attitude mode
+            // The low nibble as ETH decodes it: 0x01 attitude, 0x03 height, 0x07 GPS.
+            let mut mode = match self.mode_switch {
+                ModeSwitch::Attitude => 0x01,
+                ModeSwitch::Height => 0x03,
+                ModeSwitch::Gps => 0x07,
+            };
             if self.serial_switch_on {
                 mode |= flight_mode::SERIAL_ENABLED;
             }
-            if self.last_ctrl.is_some() && self.serial_switch_on {
+            if self.rc_link_lost {
+                mode |= flight_mode::EMERGENCY;
+            } else if self.last_ctrl.is_some() && self.serial_switch_on {
                 mode |= flight_mode::SERIAL_ACTIVE;
             }
             let s = LlStatus {
@@ -205,6 +256,7 @@ impl EmulatorCore {
                 flying: self.motors_on as u8,
                 motors_on: self.motors_on as u8,
                 flight_mode: mode,
+                chksum_error: self.decoder.stats.checksum_errors.min(255) as u8,
                 ..LlStatus::default()
             };
             send(self, pd::LL_STATUS, &s.encode());
@@ -225,15 +277,19 @@ impl EmulatorCore {
         if mask & poll::RC_DATA != 0 {
             let mut rc = RcData { lock: 1, ..RcData::default() };
             rc.channels_out = [2047, 2047, self.cfg.rc_thrust.max(0) as u16, 2047, 0, 0, 0, 0];
-            rc.channels_out[4] = if self.serial_switch_on { 4095 } else { 0 };
+            rc.channels_out[4] = if self.serial_switch_on != self.rc_channel_inverted { 4095 } else { 0 };
+            rc.channels_out[5] = match self.mode_switch {
+                ModeSwitch::Attitude => 0,
+                ModeSwitch::Height => 2048,
+                ModeSwitch::Gps => 4095,
+            };
             rc.channels_in = rc.channels_out;
             send(self, pd::RC_DATA, &rc.encode());
         }
     }
 
-    /// The motor gesture: thrust at minimum and full yaw held for `gesture_hold_s`;
-    /// −yaw starts, +yaw stops (the AscTec HL SDK's convention). It must be released
-    /// before it can act again.
+    /// The motor gesture: thrust at minimum and full yaw held for `gesture_hold_s`, read
+    /// as the configured firmware reads it. It must be released before it can act again.
     fn update_gesture(&mut self, now_s: f64) {
         let s = self.sticks_at(now_s);
         let dir = if s.thrust < GESTURE_THRUST_MAX && s.yaw <= -GESTURE_YAW {
@@ -251,7 +307,13 @@ impl EmulatorCore {
         match self.gesture {
             Some((t0, d)) if d == dir => {
                 if self.gesture_released && now_s - t0 >= self.cfg.gesture_hold_s {
-                    self.motors_on = dir < 0;
+                    self.motors_on = match (self.cfg.gesture_firmware, dir < 0) {
+                        (GestureFirmware::Directional, left) => left,
+                        (GestureFirmware::ToggleLeft, true)
+                        | (GestureFirmware::ToggleRight, false)
+                        | (GestureFirmware::ToggleEither, _) => !self.motors_on,
+                        (GestureFirmware::ToggleLeft, false) | (GestureFirmware::ToggleRight, true) => self.motors_on,
+                    };
                     self.gesture_released = false;
                 }
             }
@@ -341,7 +403,7 @@ mod tests {
     }
 
     #[test]
-    fn gesture_starts_and_stops_the_motors() {
+    fn gesture_starts_and_stops_the_motors_and_must_be_released_to_act_again() {
         let mut core = EmulatorCore::new(EmulatorConfig::default(), 1);
         let start = CtrlInput { yaw: -2047, ctrl: ctrl::YAW | ctrl::THRUST, ..Default::default() };
         for i in 0..=30 {
@@ -355,6 +417,57 @@ mod tests {
             send(&mut core, stop, 0.8 + i as f64 * 0.02);
         }
         assert!(!core.motors_on());
+    }
+
+    /// Holds a full-yaw gesture for 0.6 s, then centres the sticks; the motors after it.
+    fn gesture(core: &mut EmulatorCore, yaw: i16, t0: f64) -> bool {
+        let g = CtrlInput { yaw, ctrl: ctrl::YAW | ctrl::THRUST, ..Default::default() };
+        for i in 0..=30 {
+            send(core, g, t0 + i as f64 * 0.02);
+        }
+        send(core, CtrlInput { ctrl: ctrl::YAW | ctrl::THRUST, ..Default::default() }, t0 + 0.7);
+        core.motors_on()
+    }
+
+    #[test]
+    fn each_firmware_variant_reads_the_gesture_its_own_way() {
+        let firmware = |f| EmulatorCore::new(EmulatorConfig { gesture_firmware: f, ..Default::default() }, 1);
+        // (firmware, motors after −2047, after −2047 again, after +2047)
+        for (f, want) in [
+            (GestureFirmware::Directional, [true, true, false]),
+            (GestureFirmware::ToggleLeft, [true, false, false]),
+            (GestureFirmware::ToggleRight, [false, false, true]),
+            (GestureFirmware::ToggleEither, [true, false, true]),
+        ] {
+            let mut core = firmware(f);
+            let got = [gesture(&mut core, -2047, 0.0), gesture(&mut core, -2047, 1.0), gesture(&mut core, 2047, 2.0)];
+            assert_eq!(got, want, "{f:?}");
+        }
+    }
+
+    #[test]
+    fn reports_mode_emergency_and_the_switch_channel() {
+        let mut core = EmulatorCore::new(EmulatorConfig::default(), 1);
+        let status = |core: &mut EmulatorCore, t: f64| {
+            let mut out = core.receive(&encode_poll(poll::LL_STATUS | poll::RC_DATA), t);
+            let mut d = VehicleDecoder::default();
+            let (mut mode, mut rc) = (None, None);
+            while let Some(m) = d.decode(&mut out) {
+                match m {
+                    VehicleMessage::LlStatus(s) => mode = Some(s.flight_mode),
+                    VehicleMessage::Rc(r) => rc = Some(r.serial_switch_on()),
+                    _ => {}
+                }
+            }
+            (mode.unwrap(), rc.unwrap())
+        };
+        send(&mut core, CtrlInput::default(), 0.0);
+        assert_eq!(status(&mut core, 0.01), (0x61, true));
+        core.mode_switch = ModeSwitch::Height;
+        core.rc_link_lost = true;
+        assert_eq!(status(&mut core, 0.02), (0xA3, true), "height mode, emergency, serial not active");
+        core.rc_channel_inverted = true;
+        assert_eq!(status(&mut core, 0.03).1, false);
     }
 
     #[test]

@@ -38,8 +38,17 @@ pub struct LinkConfig {
     pub status_poll_every: u32,
     /// Poll RC_DATA every n-th command tick.
     pub rc_poll_every: u32,
-    /// Give up a motor gesture after this long.
-    pub gesture_timeout_s: f64,
+    /// Which yaw deflection the autopilot's firmware takes to start and stop the motors.
+    pub motor_gesture: MotorGesture,
+    /// Each gesture attempt holds the sticks this long at most (until LL_STATUS shows the
+    /// wanted motor state)…
+    pub gesture_hold_s: f64,
+    /// …then centres them this long, so that the firmware sees a release and the status
+    /// catches up before the next attempt.
+    pub gesture_pause_s: f64,
+    /// Attempts with the configured yaw sign; as many again follow with the other sign
+    /// before the gesture is given up.
+    pub gesture_attempts: u32,
     /// A stick request older than this is stale: control is handed back to the RC.
     pub stale_request_s: f64,
     /// No telemetry for this long counts as a lost link.
@@ -56,7 +65,10 @@ impl Default for LinkConfig {
             baud: 57600,
             status_poll_every: 2,
             rc_poll_every: 10,
-            gesture_timeout_s: 2.0,
+            motor_gesture: MotorGesture::Directional,
+            gesture_hold_s: 1.0,
+            gesture_pause_s: 0.5,
+            gesture_attempts: 2,
             stale_request_s: 0.1,
             telemetry_timeout_s: 0.5,
             reconnect_backoff_s: 0.5,
@@ -160,62 +172,131 @@ pub fn clamp_sticks(c: CtrlInput) -> CtrlInput {
     }
 }
 
-/// Decides the bytes of one command tick: stick requests pass the clamp; gestures run
-/// until LL_STATUS reports the wanted motor state or time out.
+/// Which full yaw deflection (with thrust at minimum) switches the motors. The sources
+/// disagree (docs: `ref/asctec-hl-protocol.md` §6.2), so the link tries the configured
+/// sign first and the other one before giving up, checking LL_STATUS after each attempt.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum MotorGesture {
+    /// Yaw −2047 starts, +2047 stops (the HL SDK 2.0 example).
+    #[default]
+    Directional,
+    /// Yaw −2047 toggles (the ccny and Clearpath drivers).
+    ToggleLeft,
+    /// Yaw +2047 toggles (the ETH HLP firmware).
+    ToggleRight,
+}
+
+impl MotorGesture {
+    /// The yaw stick of the first attempts to start (`start`) or stop the motors.
+    pub fn yaw(self, start: bool) -> i16 {
+        match (self, start) {
+            (MotorGesture::Directional, true) | (MotorGesture::ToggleLeft, _) => -2047,
+            (MotorGesture::Directional, false) | (MotorGesture::ToggleRight, _) => 2047,
+        }
+    }
+
+}
+
+/// A motor gesture in progress: which motor state it wants, which attempt it is on and
+/// since when the current hold or pause runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct GestureRun {
+    start: bool,
+    attempt: u32,
+    since_s: f64,
+    holding: bool,
+    /// All attempts failed: centred sticks until the request changes.
+    given_up: bool,
+}
+
+/// Decides the bytes of one command tick: stick requests pass the clamp; gestures are
+/// held until LL_STATUS reports the wanted motor state, retried, tried with the other
+/// yaw sign, and given up (counted and logged) when none worked.
 #[derive(Debug, Default)]
 pub struct CommandScheduler {
-    gesture_started_s: Option<f64>,
-    /// Gestures that timed out.
+    gesture: Option<GestureRun>,
+    /// Gesture attempts that ended without the wanted motor state.
+    pub gesture_attempts_failed: u64,
+    /// Gestures given up after every attempt.
     pub gestures_failed: u64,
 }
 
 impl CommandScheduler {
-    /// The CTRL_INPUT to write at `now_s` for `request` made `request_age_s` ago.
+    /// The CTRL_INPUT to write at `now_s` for `request` made `request_age_s` ago;
+    /// `motors_running` is LL_STATUS's `flying` or `motors_on` (`None` before the first
+    /// status).
     pub fn next(
         &mut self,
         request: AutopilotRequest,
         request_age_s: f64,
-        flying: Option<bool>,
+        motors_running: Option<bool>,
         cfg: &LinkConfig,
         now_s: f64,
     ) -> CtrlInput {
-        let gesture = |yaw: i16| CtrlInput { yaw, ctrl: ctrl::YAW | ctrl::THRUST, ..CtrlInput::default() };
-        let idle = CtrlInput { ctrl: ctrl::YAW | ctrl::THRUST, ..CtrlInput::default() };
-        match request {
+        let centred = CtrlInput { ctrl: ctrl::YAW | ctrl::THRUST, ..CtrlInput::default() };
+        let start = match request {
             AutopilotRequest::Sticks(c) => {
-                self.gesture_started_s = None;
-                if request_age_s > cfg.stale_request_s {
-                    RELEASE_TO_RC
-                } else {
-                    clamp_sticks(c)
-                }
+                self.gesture = None;
+                return if request_age_s > cfg.stale_request_s { RELEASE_TO_RC } else { clamp_sticks(c) };
             }
             AutopilotRequest::Release => {
-                self.gesture_started_s = None;
-                RELEASE_TO_RC
+                self.gesture = None;
+                return RELEASE_TO_RC;
             }
-            AutopilotRequest::StartMotors | AutopilotRequest::StopMotors => {
-                let want_on = request == AutopilotRequest::StartMotors;
-                if flying == Some(want_on) {
-                    self.gesture_started_s = None;
-                    return idle;
-                }
-                let t0 = *self.gesture_started_s.get_or_insert(now_s);
-                if now_s - t0 > cfg.gesture_timeout_s {
-                    if now_s - t0 - cfg.gesture_timeout_s < 1.0 / cfg.command_rate_hz {
-                        self.gesture_failed();
-                    }
-                    idle
-                } else {
-                    gesture(if want_on { -2047 } else { 2047 })
-                }
+            AutopilotRequest::StartMotors => true,
+            AutopilotRequest::StopMotors => false,
+        };
+        if motors_running == Some(start) {
+            self.gesture = None;
+            return centred;
+        }
+        let run = match self.gesture {
+            Some(g) if g.start == start => self.gesture.insert(g),
+            _ => self.gesture.insert(GestureRun { start, attempt: 0, since_s: now_s, holding: true, given_up: false }),
+        };
+        if run.given_up {
+            return centred;
+        }
+        if run.holding && now_s - run.since_s >= cfg.gesture_hold_s {
+            run.holding = false;
+            run.since_s = now_s;
+        } else if !run.holding && now_s - run.since_s >= cfg.gesture_pause_s {
+            let run = *run;
+            self.attempt_failed(run, cfg);
+            let g = self.gesture.as_mut().expect("set above");
+            g.attempt += 1;
+            g.since_s = now_s;
+            g.holding = true;
+            if g.attempt >= 2 * cfg.gesture_attempts.max(1) {
+                g.given_up = true;
+                self.gestures_failed += 1;
+                tracing::error!(
+                    "motor {} gesture given up after {} attempts with both yaw signs: LL_STATUS unchanged",
+                    if start { "start" } else { "stop" },
+                    g.attempt
+                );
+                return centred;
             }
         }
+        let g = self.gesture.expect("set above");
+        if !g.holding {
+            return centred;
+        }
+        let first = cfg.motor_gesture.yaw(start);
+        let yaw = if g.attempt < cfg.gesture_attempts.max(1) { first } else { -first };
+        CtrlInput { yaw, ctrl: ctrl::YAW | ctrl::THRUST, ..CtrlInput::default() }
     }
 
-    fn gesture_failed(&mut self) {
-        self.gestures_failed += 1;
-        tracing::warn!("motor gesture timed out: LL_STATUS.flying did not change");
+    fn attempt_failed(&mut self, run: GestureRun, cfg: &LinkConfig) {
+        self.gesture_attempts_failed += 1;
+        let first = cfg.motor_gesture.yaw(run.start);
+        let yaw = if run.attempt < cfg.gesture_attempts.max(1) { first } else { -first };
+        tracing::warn!(
+            "motor {} gesture (yaw {yaw:+}) attempt {} of {}: LL_STATUS unchanged",
+            if run.start { "start" } else { "stop" },
+            run.attempt + 1,
+            2 * cfg.gesture_attempts.max(1)
+        );
     }
 }
 
@@ -336,6 +417,7 @@ pub async fn run<S, C, Fut>(
                     telemetry.send_modify(|tm| {
                         tm.decode = add(totals, stats);
                         tm.gestures_failed = scheduler.gestures_failed;
+                        tm.gesture_attempts_failed = scheduler.gesture_attempts_failed;
                         tm.link_ok = !lost;
                     });
                 }
@@ -404,8 +486,8 @@ async fn send_command<S: AsyncRead + AsyncWrite + Unpin>(
     t: f64,
 ) -> std::io::Result<()> {
     let req = *requests.borrow();
-    let flying = telemetry.borrow().ll_status.map(|s| s.flying != 0);
-    let cmd = scheduler.next(req.request, t - req.made_s, flying, cfg, t);
+    let running = telemetry.borrow().motors_running();
+    let cmd = scheduler.next(req.request, t - req.made_s, running, cfg, t);
     framed.send(HostMessage::Ctrl(cmd)).await?;
     let on_wire_s = wire.write(t, super::codec::CTRL_INPUT_LEN, cfg.baud);
     let sample = pacer.sent(t, cfg);
@@ -464,16 +546,25 @@ impl AutopilotTelemetry {
         self.ll_status.map(|s: LlStatus| s.battery_voltage_1_mv as f64 / 1000.0)
     }
 
-    /// Motors running with thrust (LL_STATUS.flying).
-    pub fn flying(&self) -> bool {
-        self.ll_status.is_some_and(|s| s.flying != 0)
+    /// Motors running: LL_STATUS's `flying` or `motors_on` (drivers read either);
+    /// `None` before the first status.
+    pub fn motors_running(&self) -> Option<bool> {
+        self.ll_status.map(|s| s.flying != 0 || s.motors_on != 0)
     }
 
-    /// The RC's serial switch, from RC_DATA or LL_STATUS's flightMode.
+    /// Motors running, as far as known.
+    pub fn flying(&self) -> bool {
+        self.motors_running().unwrap_or(false)
+    }
+
+    /// The RC's serial switch as RC_DATA's channel reads it.
     pub fn serial_switch_on(&self) -> Option<bool> {
-        self.rc
-            .map(|r: RcData| r.serial_switch_on())
-            .or(self.ll_status.map(|s| s.flight_mode & super::codec::flight_mode::SERIAL_ENABLED != 0))
+        self.rc.map(|r: RcData| r.serial_switch_on())
+    }
+
+    /// LL_STATUS's flightMode word.
+    pub fn flight_mode(&self) -> Option<u16> {
+        self.ll_status.map(|s| s.flight_mode)
     }
 }
 
@@ -553,17 +644,32 @@ mod tests {
     }
 
     #[test]
-    fn gesture_runs_until_flying_changes_or_times_out() {
+    fn gesture_is_held_until_the_status_changes_retried_and_tried_with_the_other_sign() {
         let mut s = CommandScheduler::default();
         let cfg = LinkConfig::default();
         let c = s.next(AutopilotRequest::StartMotors, 0.0, Some(false), &cfg, 0.0);
-        assert_eq!(c.yaw, -2047);
-        let c = s.next(AutopilotRequest::StartMotors, 0.0, Some(true), &cfg, 0.5);
-        assert_eq!(c.yaw, 0);
-        let c = s.next(AutopilotRequest::StopMotors, 0.0, Some(true), &cfg, 1.0);
-        assert_eq!(c.yaw, 2047);
-        let c = s.next(AutopilotRequest::StopMotors, 0.0, Some(true), &cfg, 3.01);
-        assert_eq!(c.yaw, 0);
-        assert_eq!(s.gestures_failed, 1);
+        assert_eq!((c.yaw, c.thrust, c.ctrl), (-2047, 0, 0x0C));
+        assert_eq!(s.next(AutopilotRequest::StartMotors, 0.0, Some(true), &cfg, 0.5).yaw, 0, "done");
+        // The stop gesture never takes: +2047 twice, −2047 twice, centred in between.
+        let mut yaws = Vec::new();
+        let mut t = 1.0;
+        while t < 8.0 {
+            yaws.push((t, s.next(AutopilotRequest::StopMotors, 0.0, Some(true), &cfg, t).yaw));
+            t += 0.02;
+        }
+        let at = |t0: f64| yaws.iter().find(|(t, _)| *t >= t0).map(|p| p.1);
+        assert_eq!(at(1.1), Some(2047));
+        assert_eq!(at(2.2), Some(0), "pause");
+        assert_eq!(at(2.6), Some(2047), "second attempt");
+        assert_eq!(at(4.1), Some(-2047), "the other sign");
+        assert_eq!(at(5.6), Some(-2047));
+        assert_eq!(at(7.5), Some(0), "given up");
+        assert_eq!((s.gesture_attempts_failed, s.gestures_failed), (4, 1));
+        // A new request starts afresh.
+        assert_eq!(s.next(AutopilotRequest::Release, 0.0, Some(true), &cfg, 8.0), RELEASE_TO_RC);
+        assert_eq!(s.next(AutopilotRequest::StopMotors, 0.0, Some(true), &cfg, 8.1).yaw, 2047);
+        let toggle = LinkConfig { motor_gesture: MotorGesture::ToggleLeft, ..cfg };
+        let mut s = CommandScheduler::default();
+        assert_eq!(s.next(AutopilotRequest::StopMotors, 0.0, Some(true), &toggle, 0.0).yaw, -2047);
     }
 }

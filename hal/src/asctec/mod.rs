@@ -61,7 +61,9 @@ pub struct AutopilotTelemetry {
     pub acks: u64,
     /// Times the transport was reopened.
     pub reconnects: u64,
-    /// Motor gestures that timed out.
+    /// Motor gesture attempts that did not change the motor state.
+    pub gesture_attempts_failed: u64,
+    /// Motor gestures given up after every attempt.
     pub gestures_failed: u64,
     /// Decoder counters over all connections.
     pub decode: DecodeStats,
