@@ -174,9 +174,12 @@ impl Health {
     }
 }
 
-/// `STATUSTEXT` severity of entering a state.
-fn severity_of(state: State) -> MavSeverity {
-    match state {
+/// `STATUSTEXT` severity of a state change.
+fn severity_of(t: &Transition) -> MavSeverity {
+    if t.alarm {
+        return MavSeverity::MAV_SEVERITY_CRITICAL;
+    }
+    match t.to {
         State::Lost | State::Manual => MavSeverity::MAV_SEVERITY_WARNING,
         _ => MavSeverity::MAV_SEVERITY_INFO,
     }
@@ -342,6 +345,7 @@ impl ControlLoop {
             serial_switch_on: switch.unwrap_or(false),
             autopilot: self.autopilot.status,
             gesture_given_up: self.autopilot.gesture_given_up(&tel),
+            battery_v: tel.battery_v,
         };
 
         // Safe point: between two steps, requests from the ground station take effect.
@@ -368,7 +372,7 @@ impl ControlLoop {
         }
         if let Some(t) = &out.transition {
             to_gcs.push(FromControl::Text {
-                severity: severity_of(t.to),
+                severity: severity_of(t),
                 text: format!("state: {}: {}", t.to, t.reason),
             });
             tracing::info!(from = %t.from, to = %t.to, reason = %t.reason, "state: {}", t.to);

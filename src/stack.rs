@@ -76,12 +76,19 @@ pub struct VehicleInput {
     pub autopilot: AutopilotStatus,
     /// The link gave up a motor gesture since the last step.
     pub gesture_given_up: bool,
+    pub battery_v: Option<f64>,
 }
 
 impl VehicleInput {
-    /// A vehicle whose autopilot takes serial commands, motors `flying`.
+    /// A vehicle whose autopilot takes serial commands, motors `flying`, battery unknown.
     pub fn ready(flying: bool) -> Self {
-        VehicleInput { flying, serial_switch_on: true, autopilot: AutopilotStatus::READY, gesture_given_up: false }
+        VehicleInput {
+            flying,
+            serial_switch_on: true,
+            autopilot: AutopilotStatus::READY,
+            gesture_given_up: false,
+            battery_v: None,
+        }
     }
 }
 
@@ -234,6 +241,7 @@ impl FlightStack {
             serial_switch_on: vehicle.serial_switch_on,
             autopilot: vehicle.autopilot,
             gesture_given_up: vehicle.gesture_given_up,
+            battery_v: vehicle.battery_v,
             command,
         });
         if matches!(out.flight, Flight::Off) {
@@ -293,6 +301,8 @@ impl FlightStack {
 }
 
 /// Angular offset (right, down) of the visible spots' centroid from the principal point.
+/// One spot is enough to turn towards: a pattern half out of view (after a restart, at
+/// the edge of the view) is brought back in.
 fn centroid_offset(slots: &[Option<Blob>; 4], cam: &crate::estimate::geometry::CameraModel) -> Option<(f64, f64)> {
     let (mut su, mut sv, mut n) = (0.0, 0.0, 0.0);
     for b in slots.iter().flatten() {
@@ -300,7 +310,7 @@ fn centroid_offset(slots: &[Option<Blob>; 4], cam: &crate::estimate::geometry::C
         sv += b.v_px as f64;
         n += 1.0;
     }
-    (n >= 3.0).then(|| {
+    (n >= 1.0).then(|| {
         let m = cam.normalize(su / n, sv / n);
         (m.x.atan(), m.y.atan())
     })

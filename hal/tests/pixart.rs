@@ -19,6 +19,9 @@ fn init_script(block1: [u8; 9], block2: [u8; 2]) -> Vec<Transaction> {
         Transaction::write(ADDRESS, vec![0x1A, block2[0], block2[1]]),
         Transaction::write(ADDRESS, vec![0x33, 0x03]),
         Transaction::write(ADDRESS, vec![0x30, 0x08]),
+        // The read-back probe: this sensor keeps its registers readable.
+        Transaction::write_read(ADDRESS, vec![0x30], vec![0x08]),
+        Transaction::write_read(ADDRESS, vec![0x33], vec![0x03]),
     ]
 }
 
@@ -91,8 +94,6 @@ fn nack_is_reported_and_a_burst_of_errors_reinitialises() {
     h.set_blobs([blob(10, 20), None, None, None]);
     let mut cam = PixArt::new(mock, NoDelay, Sensitivity::WiiLevel(3), AxisFlips::default()).with_write_delay_ms(0);
     cam.read_frame(0.0).unwrap();
-    h.power_cycle(); // the sensor lost its configuration: data reads 0xFF
-    assert_eq!(cam.read_frame(0.004).unwrap().slots, [None; 4]);
     h.inject_nack(REINIT_AFTER_ERRORS);
     for _ in 0..REINIT_AFTER_ERRORS {
         assert!(matches!(cam.read_frame(0.008), Err(PixArtError::NoAcknowledge(_))));
@@ -121,4 +122,63 @@ fn torn_and_stuck_data_from_the_emulator() {
     h.set_stuck(true);
     h.set_blobs([None; 4]);
     assert!(cam.read_frame(0.012).unwrap().repeated, "stuck sensor repeats its last frame");
+}
+
+/// Reads frames every 4 ms from `t0` for `for_s`; the slots of the last one.
+fn read_for(cam: &mut PixArt<MockPixArt, NoDelay>, t0: f64, for_s: f64) -> [Option<Blob>; 4] {
+    let mut last = [None; 4];
+    let mut t = t0;
+    while t < t0 + for_s {
+        last = cam.read_frame(t).unwrap().slots;
+        t += 0.004;
+    }
+    last
+}
+
+#[test]
+fn a_brown_out_is_recovered_whatever_the_unconfigured_sensor_reads() {
+    // Each combination the sources leave open: data 0xFF or 0x00 while unconfigured,
+    // registers readable or write-only.
+    for (fill, write_only) in [(0xFF, false), (0x00, false), (0xFF, true), (0x00, true)] {
+        let mock = MockPixArt::new();
+        let h = mock.handle();
+        h.set_unconfigured_fill(fill);
+        h.set_write_only_registers(write_only);
+        h.set_blobs([blob(10, 20), blob(500, 300), None, None]);
+        let mut cam = PixArt::new(mock, NoDelay, Sensitivity::WiiLevel(3), AxisFlips::default()).with_write_delay_ms(0);
+        assert_eq!(read_for(&mut cam, 0.0, 0.1)[1], blob(500, 300));
+        h.power_cycle(); // brown-out: still acknowledging, registers gone
+        let f = cam.read_frame(0.2).unwrap();
+        assert!(f.slots.iter().all(Option::is_none), "{fill:#x}: no blob at (0, 0) passes: {:?}", f.slots);
+        // Recovered within the read-back period or the suspect window.
+        let back = read_for(&mut cam, 0.204, 1.2);
+        assert_eq!(back[1], blob(500, 300), "{fill:#x} write-only {write_only}: re-initialised");
+        assert!(cam.reinits() >= 1);
+        assert_eq!(h.register(0x30), 0x08);
+    }
+}
+
+#[test]
+fn a_lost_configuration_is_found_by_the_read_back_before_frames_look_wrong() {
+    let mock = MockPixArt::new();
+    let h = mock.handle();
+    h.set_blobs([blob(10, 20), None, None, None]);
+    let mut cam = PixArt::new(mock, NoDelay, Sensitivity::WiiLevel(3), AxisFlips::default()).with_write_delay_ms(0);
+    cam.read_frame(0.0).unwrap();
+    // Only MODE lost (basic mode): the frames still carry something, the read-back says so.
+    h.set_register(0x33, 0x01);
+    read_for(&mut cam, 0.004, 1.1);
+    assert_eq!((h.register(0x33), cam.reinits()), (0x03, 1));
+}
+
+#[test]
+fn an_empty_view_reinitialises_at_most_every_half_second() {
+    let mock = MockPixArt::new();
+    let h = mock.handle();
+    let mut cam = PixArt::new(mock, NoDelay, Sensitivity::WiiLevel(3), AxisFlips::default()).with_write_delay_ms(0);
+    read_for(&mut cam, 0.0, 2.0);
+    assert!((3..=4).contains(&cam.reinits()), "{}", cam.reinits());
+    h.set_blobs([blob(10, 20), None, None, None]);
+    read_for(&mut cam, 2.0, 2.0);
+    assert!(cam.reinits() <= 4, "a view with blobs is left alone");
 }

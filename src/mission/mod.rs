@@ -154,8 +154,10 @@ pub struct MissionConfig {
     pub reached_tolerance_m: f64,
     /// Below this height above the deck a lost pattern no longer stops the landing.
     pub blind_landing_below_m: f64,
-    /// Below this height above the deck the thrust is cut stepwise.
+    /// Touchdown: the skids estimated below this height for `touchdown_confirm_s`; only
+    /// then is the thrust cut stepwise.
     pub thrust_cut_below_m: f64,
+    pub touchdown_confirm_s: f64,
     /// Pattern lost: coast on the motion estimate this long before reacting.
     pub lost_coast_s: f64,
     pub lost_strictness: LostStrictness,
@@ -167,6 +169,9 @@ pub struct MissionConfig {
     /// The skids count as on the deck below this height (a vehicle found with running
     /// motors there may be stopped; anywhere else it is not).
     pub on_deck_below_m: f64,
+    /// Motors found running (a restart in flight): wait this long for the pattern before
+    /// announcing the RC pilot has the vehicle (it has it meanwhile).
+    pub resume_wait_s: f64,
     /// Motors running this long without the pattern in view to search the thrust with:
     /// stopped on the deck (released to the pilot where the deck is not seen).
     pub start_timeout_s: f64,
@@ -201,6 +206,12 @@ pub struct MissionConfig {
     pub lost_climb_thrust_stick: f64,
     /// Sinking: this much thrust below hover.
     pub lost_sink_thrust_stick: f64,
+    /// No take-off below this battery voltage (at rest, motors off); 0: no check.
+    pub battery_takeoff_min_v: f64,
+    /// In flight, the battery below this voltage (under load) for `battery_low_s`: the
+    /// mission approaches and lands; 0: no check.
+    pub battery_land_v: f64,
+    pub battery_low_s: f64,
 }
 
 impl Default for MissionConfig {
@@ -221,11 +232,13 @@ impl Default for MissionConfig {
             reached_tolerance_m: 0.08,
             blind_landing_below_m: 0.10,
             thrust_cut_below_m: 0.03,
+            touchdown_confirm_s: 0.15,
             lost_coast_s: 0.4,
             lost_strictness: LostStrictness::HoldAndReacquire,
             max_retries: 2,
             lost_release_s: 10.0,
             on_deck_below_m: 0.04,
+            resume_wait_s: 1.0,
             start_timeout_s: 6.0,
             takeoff_search_from: 0.65,
             takeoff_search_rate_per_s: 0.3,
@@ -243,6 +256,10 @@ impl Default for MissionConfig {
             lost_climb_per_retry_s: 1.5,
             lost_climb_thrust_stick: 120.0,
             lost_sink_thrust_stick: 150.0,
+            // A 3S LiPo: 3.6 V per cell at rest, 3.5 V per cell under load.
+            battery_takeoff_min_v: 10.8,
+            battery_land_v: 10.5,
+            battery_low_s: 1.0,
         }
     }
 }
@@ -298,6 +315,11 @@ impl MissionConfig {
             ("approach_settle_s", self.approach_settle_s),
             ("landing_overshoot_m", self.landing_overshoot_m),
             ("on_deck_below_m", self.on_deck_below_m),
+            ("resume_wait_s", self.resume_wait_s),
+            ("touchdown_confirm_s", self.touchdown_confirm_s),
+            ("battery_takeoff_min_v", self.battery_takeoff_min_v),
+            ("battery_land_v", self.battery_land_v),
+            ("battery_low_s", self.battery_low_s),
             ("lost_climb_thrust_stick", self.lost_climb_thrust_stick),
             ("lost_sink_thrust_stick", self.lost_sink_thrust_stick),
         ] {
@@ -432,6 +454,8 @@ pub struct MissionInput {
     pub autopilot: AutopilotStatus,
     /// The link gave up a motor gesture since the last step (every attempt failed).
     pub gesture_given_up: bool,
+    /// Main battery voltage (LL_STATUS), if known.
+    pub battery_v: Option<f64>,
     pub command: Option<Command>,
 }
 
@@ -476,11 +500,13 @@ enum Phase {
         ramp: SetpointRamp,
         reached_since_s: Option<f64>,
     },
-    /// `setpoint_z_m` descends; `last_z_m` is the last height seen (or held); the thrust
-    /// cut starts at `cut_started_s` and stands at `thrust_scale`.
+    /// `setpoint_z_m` descends; `last_z_m` is the last height seen (or held); the skids
+    /// are low since `low_since_s`; the thrust cut starts at `cut_started_s` and stands at
+    /// `thrust_scale`.
     Landing {
         setpoint_z_m: f64,
         last_z_m: f64,
+        low_since_s: Option<f64>,
         cut_started_s: Option<f64>,
         thrust_scale: f64,
     },
@@ -565,6 +591,10 @@ pub struct Mission {
     stopping: bool,
     /// A `Hold` keeps the automatic approach from starting.
     approach_held: bool,
+    /// Since when the battery reads below `battery_land_v`.
+    battery_low_since_s: Option<f64>,
+    /// Since when motors run without a mission and without the pattern in view.
+    running_unseen_since_s: Option<f64>,
 }
 
 impl Mission {
@@ -579,6 +609,8 @@ impl Mission {
             auto_takeoff_pending: cfg.auto_takeoff,
             stopping: false,
             approach_held: false,
+            battery_low_since_s: None,
+            running_unseen_since_s: None,
         }
     }
 
@@ -634,11 +666,18 @@ impl Mission {
                 (self.release(now, "disarm in the air: released to the RC pilot (motors stop only on the deck)"), None)
             }
             (Command::Takeoff, State::Idle | State::Landed) => {
+                if inp.flying {
+                    // Motors found running (a restart in flight): taken over, not restarted.
+                    return (None, later("motors already running"));
+                }
                 if !inp.serial_switch_on {
                     return (None, later("serial switch on the RC is off"));
                 }
                 if let Some(why) = inp.autopilot.not_ready() {
                     return (None, later(why));
+                }
+                if inp.battery_v.is_some_and(|v| v < self.cfg.battery_takeoff_min_v) {
+                    return (None, later("battery too low for a take-off"));
                 }
                 if inp.position_m.is_none() {
                     return (None, later("pattern not in view"));
@@ -722,6 +761,7 @@ impl Mission {
         let command = inp.command.or(switch_takeoff.then_some(Command::Takeoff)).or_else(|| {
             (self.auto_takeoff_pending
                 && self.state() == State::Idle
+                && !inp.flying
                 && inp.position_m.is_some()
                 && inp.serial_switch_on)
                 .then(|| {
@@ -765,6 +805,16 @@ impl Mission {
             transition = self.go(lost, now, format!("pattern lost for {lost_for:.1} s"));
         }
 
+        // A tired battery in flight: land while there is thrust to do it well.
+        let low = inp.battery_v.is_some_and(|v| v < self.cfg.battery_land_v);
+        self.battery_low_since_s = if low { self.battery_low_since_s.or(Some(now)) } else { None };
+        if self.battery_low_since_s.is_some_and(|t| now - t >= self.cfg.battery_low_s)
+            && matches!(self.state(), State::Departure | State::Tracking)
+        {
+            let v = inp.battery_v.unwrap_or(0.0);
+            transition = self.begin_approach(inp, &format!("battery low ({v:.2} V): landing"));
+        }
+
         let flight = match self.phase {
             Phase::Idle | Phase::Landed => self.on_deck(inp, &mut transition),
             Phase::Manual => Flight::Release,
@@ -784,7 +834,11 @@ impl Mission {
     /// without it the RC pilot keeps the vehicle.
     fn on_deck(&mut self, inp: &MissionInput, transition: &mut Option<Transition>) -> Flight {
         if !inp.flying {
+            self.running_unseen_since_s = None;
             return Flight::Off;
+        }
+        if inp.position_m.is_some() {
+            self.running_unseen_since_s = None;
         }
         match inp.position_m {
             Some(p) if self.cfg.skid_height_m(p.z) <= self.cfg.on_deck_below_m => {
@@ -801,11 +855,13 @@ impl Mission {
                 }
             }
             None => {
-                *transition = self.go(
-                    Phase::Manual,
-                    inp.now_s,
-                    "motors running in the air, pattern not in view: released to the RC pilot",
-                );
+                let since = *self.running_unseen_since_s.get_or_insert(inp.now_s);
+                if inp.now_s - since >= self.cfg.resume_wait_s {
+                    *transition = self.release(
+                        inp.now_s,
+                        "motors running in the air, pattern not in view: released to the RC pilot",
+                    );
+                }
                 Flight::Release
             }
         }
@@ -937,7 +993,13 @@ impl Mission {
         if ramp.reached()
             && settled(reached_since_s, inp.position_m, w, cfg.reached_tolerance_m, cfg.approach_settle_s, now)
         {
-            let landing = Phase::Landing { setpoint_z_m: w.z, last_z_m: w.z, cut_started_s: None, thrust_scale: 1.0 };
+            let landing = Phase::Landing {
+                setpoint_z_m: w.z,
+                last_z_m: w.z,
+                low_since_s: None,
+                cut_started_s: None,
+                thrust_scale: 1.0,
+            };
             *transition = self.go(landing, now, "waypoint W reached");
         }
         flight
@@ -947,13 +1009,19 @@ impl Mission {
         let (now, cfg) = (inp.now_s, self.cfg);
         let pad = cfg.landing_position();
         let floor = pad.z - cfg.landing_overshoot_m;
-        let Phase::Landing { setpoint_z_m, last_z_m, cut_started_s, thrust_scale } = &mut self.phase else {
+        let Phase::Landing { setpoint_z_m, last_z_m, low_since_s, cut_started_s, thrust_scale } = &mut self.phase
+        else {
             unreachable!("called in landing")
         };
         *setpoint_z_m = (*setpoint_z_m - cfg.landing_descent_mps * dt).max(floor);
         *last_z_m = inp.position_m.map_or(*last_z_m, |p| p.z);
-        if cfg.skid_height_m(*last_z_m) < cfg.thrust_cut_below_m && cut_started_s.is_none() {
-            *cut_started_s = Some(now);
+        if cfg.skid_height_m(*last_z_m) < cfg.thrust_cut_below_m {
+            let since = *low_since_s.get_or_insert(now);
+            if cut_started_s.is_none() && now - since >= cfg.touchdown_confirm_s {
+                *cut_started_s = Some(now);
+            }
+        } else {
+            *low_since_s = None;
         }
         if let Some(t0) = *cut_started_s {
             // The thrust is reduced stepwise.
@@ -1027,6 +1095,7 @@ mod tests {
             serial_switch_on: true,
             autopilot: AutopilotStatus::READY,
             gesture_given_up: false,
+            battery_v: Some(12.0),
             command: None,
         }
     }
@@ -1049,7 +1118,109 @@ mod tests {
         assert_eq!(out.transition.unwrap().reason, "take-off commanded");
         assert_eq!(m.step(&input(0.2, pad, false)).flight, Flight::StartMotors);
         let out = m.step(&input(0.3, pad, true));
-        assert!(matches!(out.flight, Flight::Position { .. }));
+        assert_eq!(out.flight, Flight::Liftoff { thrust_fraction: 0.65 }, "the thrust search starts low");
+    }
+
+    #[test]
+    fn the_takeoff_searches_its_thrust_then_climbs_or_gives_up_on_the_deck() {
+        let c = MissionConfig::default();
+        let pad = c.landing_position();
+        let start = |m: &mut Mission| {
+            let mut i = input(0.0, Some(pad), false);
+            i.command = Some(Command::Takeoff);
+            m.step(&i);
+        };
+        // Lift-off at 100 % of the configured hover: seen two steps above 2 cm.
+        let mut m = Mission::new(c);
+        start(&mut m);
+        let mut t = 0.0;
+        let mut fraction = 0.0;
+        while fraction < 1.0 {
+            t += 0.004;
+            match m.step(&input(t, Some(pad), true)).flight {
+                Flight::Liftoff { thrust_fraction } => fraction = thrust_fraction,
+                f => panic!("{f:?}"),
+            }
+        }
+        assert!((t - 0.35 / 0.3).abs() < 0.02, "ramped at 0.3/s: {t}");
+        let up = pad + Vector3::new(0.0, 0.0, 0.03);
+        assert!(matches!(m.step(&input(t + 0.004, Some(up), true)).flight, Flight::Liftoff { .. }), "one step is noise");
+        assert!(matches!(m.step(&input(t + 0.008, Some(up), true)).flight, Flight::Position { .. }));
+        assert_eq!(m.state(), State::Start, "climbing");
+
+        // Never lifts: the ceiling, the retry ceiling, then the motors stop on the deck.
+        let mut m = Mission::new(c);
+        start(&mut m);
+        let (mut t, mut reasons, mut top) = (0.0, Vec::new(), 0.0f64);
+        let last = loop {
+            t += 0.004;
+            let out = m.step(&input(t, Some(pad), true));
+            reasons.extend(out.transition.as_ref().map(|t| t.reason.clone()));
+            if let Flight::Liftoff { thrust_fraction } = out.flight {
+                top = top.max(thrust_fraction);
+            } else {
+                break out;
+            }
+            assert!(t < 30.0);
+        };
+        assert_eq!((last.flight, last.state), (Flight::StopMotors, State::Idle));
+        assert_eq!(top, 1.6);
+        assert!(reasons[0].contains("trying up to 160 %"), "{reasons:?}");
+        assert!(reasons[1].contains("no lift-off at 160 %"), "{reasons:?}");
+        // The motor stop gesture keeps going until the motors are off.
+        assert_eq!(m.step(&input(t + 0.1, Some(pad), true)).flight, Flight::StopMotors);
+        assert_eq!(m.step(&input(t + 0.2, Some(pad), false)).flight, Flight::Off);
+    }
+
+    #[test]
+    fn the_autopilot_status_gates_the_takeoff_and_releases_in_the_air() {
+        let c = cfg();
+        let pad = Some(c.landing_position());
+        for (status, why) in [
+            (AutopilotStatus::default(), "no status from the autopilot"),
+            (AutopilotStatus::from_flight_mode(0x63), "autopilot not in attitude mode (flight-mode switch)"),
+            (AutopilotStatus::from_flight_mode(0x21), "autopilot serial interface not active"),
+            (AutopilotStatus::from_flight_mode(0xA1), "autopilot in emergency mode (RC link lost)"),
+        ] {
+            let mut m = Mission::new(MissionConfig::default());
+            let mut i = input(0.0, pad, false);
+            i.autopilot = status;
+            i.command = Some(Command::Takeoff);
+            assert_eq!(m.step(&i).refused.map(|r| (r.reason, r.retry_later)), Some((why, true)));
+        }
+        assert_eq!(AutopilotStatus::from_flight_mode(0x61), AutopilotStatus::READY);
+        for mode in [0xE1, 0x63, 0x67] {
+            let mut m = Mission::new(c);
+            let t0 = fly_to_tracking(&mut m);
+            let mut i = input(t0 + 0.1, Some(c.tracking_position()), true);
+            i.autopilot = AutopilotStatus::from_flight_mode(mode);
+            let out = m.step(&i);
+            assert_eq!((out.state, out.flight), (State::Manual, Flight::Release), "{mode:#x}");
+            assert!(out.transition.unwrap().alarm);
+        }
+    }
+
+    #[test]
+    fn motors_that_cannot_be_stopped_are_handed_to_the_pilot_with_an_alarm() {
+        let c = MissionConfig::default();
+        let mut m = Mission::new(c);
+        let pad = Some(c.landing_position());
+        assert_eq!(m.step(&input(0.0, pad, true)).flight, Flight::StopMotors, "found running on the deck");
+        let mut i = input(6.0, pad, true);
+        i.gesture_given_up = true;
+        let out = m.step(&i);
+        assert_eq!((out.state, out.flight), (State::Manual, Flight::Release));
+        let t = out.transition.unwrap();
+        assert!(t.alarm && t.reason.contains("motors could not be stopped"), "{t:?}");
+        // And a start that never takes ends in idle, motors off.
+        let mut m = Mission::new(c);
+        let mut i = input(0.0, pad, false);
+        i.command = Some(Command::Takeoff);
+        m.step(&i);
+        let mut i = input(6.0, pad, false);
+        i.gesture_given_up = true;
+        let out = m.step(&i);
+        assert_eq!((out.state, out.flight), (State::Idle, Flight::Off));
     }
 
     #[test]
@@ -1141,14 +1312,16 @@ mod tests {
         let out = m.step(&input(0.0, Some(c.tracking_position()), true));
         assert_eq!(out.state, State::Tracking);
         assert!(matches!(out.flight, Flight::Position { .. }), "{:?}", out.flight);
-        // In the air without the pattern: the RC pilot keeps it, announced, for as long as
-        // it lasts.
+        // In the air without the pattern: the RC pilot keeps it, announced after the
+        // resume wait, for as long as it lasts.
         let mut m = Mission::new(MissionConfig::default());
         let out = m.step(&input(0.0, None, true));
+        assert_eq!((out.state, out.flight), (State::Idle, Flight::Release), "waiting for the pattern");
+        let out = m.step(&input(1.0, None, true));
         assert_eq!((out.state, out.flight), (State::Manual, Flight::Release));
         assert!(out.transition.unwrap().reason.contains("released to the RC pilot"));
         for i in 1..500 {
-            let out = m.step(&input(i as f64 * 0.004, None, true));
+            let out = m.step(&input(1.0 + i as f64 * 0.004, None, true));
             assert_eq!(out.flight, Flight::Release);
         }
         // On the deck: stop them.
@@ -1172,7 +1345,7 @@ mod tests {
     }
 
     #[test]
-    fn abort_returns_to_tracking_and_disarm_stops_motors() {
+    fn abort_returns_to_tracking_and_disarm_stops_motors_only_on_the_deck() {
         let mut m = Mission::new(MissionConfig { auto_approach_s: -1.0, ..cfg() });
         let t0 = fly_to_tracking(&mut m);
         let p = Some(m.config().tracking_position());
@@ -1183,6 +1356,13 @@ mod tests {
         i.command = Some(Command::Abort);
         assert_eq!(m.step(&i).state, State::Tracking);
         i.now_s += 0.1;
+        i.command = Some(Command::Disarm);
+        let out = m.step(&i);
+        assert_eq!((out.state, out.flight), (State::Manual, Flight::Release), "never a motor stop in the air");
+        assert!(out.transition.unwrap().reason.contains("disarm in the air"));
+        // On the deck, disarm stops the motors.
+        let mut m = Mission::new(MissionConfig::default());
+        let mut i = input(0.0, Some(m.config().landing_position()), true);
         i.command = Some(Command::Disarm);
         assert_eq!(m.step(&i).flight, Flight::StopMotors);
         i.command = None;
@@ -1244,6 +1424,25 @@ mod tests {
         m.step(&i);
         i.serial_switch_on = true;
         assert_eq!(m.step(&i).state, State::Idle);
+    }
+
+    #[test]
+    fn a_tired_battery_refuses_the_takeoff_and_lands_from_tracking() {
+        let c = cfg();
+        let mut m = Mission::new(MissionConfig::default());
+        let mut i = input(0.0, Some(c.landing_position()), false);
+        i.battery_v = Some(10.6);
+        i.command = Some(Command::Takeoff);
+        assert_eq!(m.step(&i).refused.map(|r| r.reason), Some("battery too low for a take-off"));
+        let mut m = Mission::new(MissionConfig { auto_approach_s: -1.0, ..c });
+        let t0 = fly_to_tracking(&mut m);
+        let mut i = input(t0 + 0.1, Some(c.tracking_position()), true);
+        i.battery_v = Some(10.3);
+        assert_eq!(m.step(&i).state, State::Tracking, "a dip under load is not enough");
+        i.now_s += 1.1;
+        let out = m.step(&i);
+        assert_eq!(out.state, State::Approach);
+        assert!(out.transition.unwrap().reason.starts_with("battery low (10.30 V)"));
     }
 
     #[test]

@@ -10,7 +10,7 @@ use irland_hal::camera::IrCamera;
 use serde::Serialize;
 
 use super::metrics::PhaseAccs;
-use super::scenario::Scenario;
+use super::scenario::{within, Scenario};
 use super::world::{Contact, World, WorldParams, PHYSICS_DT_S};
 use crate::config::Config;
 use crate::control_loop::{CameraInput, ControlLoop, LoopConfig, LoopInput, TelemetryInput};
@@ -76,6 +76,47 @@ pub struct FlightResult {
     pub log: Vec<LogRow>,
     /// The last stick command the autopilot received.
     pub final_command: Option<irland_hal::asctec::codec::CtrlInput>,
+    /// What the judge of the no-drop rule saw.
+    pub safety: SafetyAudit,
+    /// Times the daemon was started again in flight (`faults.restart_at_s`).
+    pub restarts: u32,
+}
+
+/// The no-drop rule judged from the world's side (`docs/safety.md`): the motors stop and
+/// the thrust is cut only with the skids on a surface.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub struct SafetyAudit {
+    /// The motors stopped while the skids were clear of every surface.
+    pub motor_stops_in_air: u32,
+    /// Physics steps in the air with a serial thrust below half of what hovers.
+    pub thrust_cut_steps_in_air: u32,
+    /// The flight ended with the motors running on the deck and no one told (the state is
+    /// not manual).
+    pub motors_left_running_on_deck: bool,
+}
+
+impl SafetyAudit {
+    /// Nothing dropped the vehicle and nothing was left running unannounced.
+    pub fn clean(&self) -> bool {
+        self.motor_stops_in_air == 0 && self.thrust_cut_steps_in_air == 0 && !self.motors_left_running_on_deck
+    }
+}
+
+/// Skids this far clear of every surface count as airborne for the audit.
+const AIRBORNE_MARGIN_M: f64 = 0.05;
+
+/// One physics step of the audit.
+fn audit(world: &World, devices: &super::world::Devices, motors_were_on: &mut bool, audit: &mut SafetyAudit) {
+    let mut core = devices.autopilot.lock().unwrap_or_else(|e| e.into_inner());
+    let sticks = core.effective_sticks(world.now_s);
+    let airborne = world.airborne(AIRBORNE_MARGIN_M);
+    if airborne && *motors_were_on && !sticks.motors_on {
+        audit.motor_stops_in_air += 1;
+    }
+    if airborne && sticks.motors_on && sticks.serial_thrust && (sticks.thrust as f64) < 0.5 * world.hover_stick() {
+        audit.thrust_cut_steps_in_air += 1;
+    }
+    *motors_were_on = sticks.motors_on;
 }
 
 fn phase_index(s: State) -> Option<usize> {
@@ -111,7 +152,7 @@ impl LinkModel {
         &mut self,
         now_s: f64,
         tick: bool,
-        telemetry: &AutopilotTelemetry,
+        telemetry: &mut AutopilotTelemetry,
         devices: &super::world::Devices,
         link: &LinkConfig,
     ) {
@@ -120,12 +161,14 @@ impl LinkModel {
         let mut core = devices.autopilot.lock().unwrap_or_else(|e| e.into_inner());
         let mut out = BytesMut::new();
         if send {
-            let flying = telemetry.ll_status.map(|s| s.flying != 0);
             let (req, t) = self.request;
-            let cmd = self.scheduler.next(req, now_s - t, flying, link, now_s);
+            let cmd = self.scheduler.next(req, now_s - t, telemetry.motors_running(), link, now_s);
             out.extend_from_slice(&core.receive(&encode_ctrl_input(&cmd), now_s));
             self.pacer.sent(now_s, link);
+            telemetry.gesture_attempts_failed = self.scheduler.gesture_attempts_failed;
+            telemetry.gestures_failed = self.scheduler.gestures_failed;
         }
+        telemetry.link_ok = now_s - telemetry.last_rx_s <= link.telemetry_timeout_s;
         if tick {
             let mask = link.poll_mask(self.cmd_tick);
             if mask != 0 {
@@ -177,6 +220,8 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
         transitions: Vec::new(),
         log: Vec::new(),
         final_command: None,
+        safety: SafetyAudit::default(),
+        restarts: 0,
     };
     let poll_every = (1.0 / cfg.camera.rate_hz / PHYSICS_DT_S).round().max(1.0) as u64;
     let cmd_every = (1.0 / link.command_rate_hz / PHYSICS_DT_S).round() as u64;
@@ -189,12 +234,36 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
         }
     };
 
+    let faults = scenario.faults;
+    let mut daemon_was_down = false;
+    let mut motors_were_on = false;
     loop {
         world.step(&devices);
         tick += 1;
         let now = world.now_s;
+        audit(&world, &devices, &mut motors_were_on, &mut result.safety);
 
-        wire.service(now, tick.is_multiple_of(cmd_every), &telemetry, &devices, &link);
+        if faults.daemon_down(now) {
+            // Killed: nothing goes out; the autopilot's command time-out hands over to the RC.
+            daemon_was_down = true;
+            continue;
+        }
+        if daemon_was_down {
+            // Started again, knowing nothing of the flight (the state directory is not
+            // modelled here: the daemon test covers the airborne marker).
+            daemon_was_down = false;
+            control = ControlLoop::new(stack_cfg, loop_cfg);
+            wire = LinkModel::default();
+            telemetry = AutopilotTelemetry::default();
+            rx.clear();
+            result.restarts += 1;
+        }
+        if within(faults.serial_unplug_at_s, faults.serial_unplug_s, now) {
+            wire.rx_queue.clear();
+            telemetry.link_ok = now - telemetry.last_rx_s <= link.telemetry_timeout_s;
+        } else {
+            wire.service(now, tick.is_multiple_of(cmd_every), &mut telemetry, &devices, &link);
+        }
         while wire.rx_queue.front().is_some_and(|(t, _)| *t <= now) {
             let (_, bytes) = wire.rx_queue.pop_front().expect("checked");
             rx.extend_from_slice(&bytes);
@@ -232,7 +301,9 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
                 _ => None,
             };
             wire.request(out.request, now, frame_sample);
-            wire.service(now, false, &telemetry, &devices, &link);
+            if !within(faults.serial_unplug_at_s, faults.serial_unplug_s, now) {
+                wire.service(now, false, &mut telemetry, &devices, &link);
+            }
             let _ = servos.command(out.pan_tilt_rad.0, out.pan_tilt_rad.1, now);
             world.carrier_fast = out.state == State::Tracking;
             if let Some(t) = &out.transition {
@@ -340,9 +411,12 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
         world.step(&devices);
     }
     wire.pacer = Default::default();
-    wire.service(world.now_s, true, &telemetry, &devices, &link);
+    wire.service(world.now_s, true, &mut telemetry, &devices, &link);
     let core = devices.autopilot.lock().unwrap_or_else(|e| e.into_inner());
     result.final_command = core.last_command();
+    let last_state = result.transitions.last().map(|t| t.to);
+    result.safety.motors_left_running_on_deck =
+        core.motors_on() && world.on_deck() && last_state != Some(State::Manual);
     result
 }
 

@@ -79,27 +79,90 @@ pub struct WorldScenario {
     pub battery_start: f64,
     /// Take-off mass with payload, kg; 0: the airframe's own (`QuadParams`, 0.68 kg).
     pub mass_kg: f64,
+    /// How the autopilot's firmware reads the motor gesture: `directional`,
+    /// `toggle-left`, `toggle-right`, `toggle-either`, `disabled`.
+    pub gesture_firmware: GestureFirmwareScenario,
+    /// The RC pilot holds the thrust stick at hover while serial control is off (a
+    /// safety pilot's backup); otherwise the RC thrust is at zero.
+    pub rc_pilot_holds_hover: bool,
+}
+
+/// `world.gesture_firmware`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GestureFirmwareScenario {
+    #[default]
+    Directional,
+    ToggleLeft,
+    ToggleRight,
+    ToggleEither,
+    Disabled,
+}
+
+impl From<GestureFirmwareScenario> for irland_hal::asctec::emulator::GestureFirmware {
+    fn from(g: GestureFirmwareScenario) -> Self {
+        use irland_hal::asctec::emulator::GestureFirmware;
+        match g {
+            GestureFirmwareScenario::Directional => GestureFirmware::Directional,
+            GestureFirmwareScenario::ToggleLeft => GestureFirmware::ToggleLeft,
+            GestureFirmwareScenario::ToggleRight => GestureFirmware::ToggleRight,
+            GestureFirmwareScenario::ToggleEither => GestureFirmware::ToggleEither,
+            GestureFirmwareScenario::Disabled => GestureFirmware::Disabled,
+        }
+    }
 }
 
 impl Default for WorldScenario {
     fn default() -> Self {
         // 0.05 m/s of indoor air movement (ASHRAE calls < 0.15 m/s still air).
-        WorldScenario { wind_mps: 0.0, gust_mps: 0.05, battery_start: 1.0, mass_kg: 0.0 }
+        WorldScenario {
+            wind_mps: 0.0,
+            gust_mps: 0.05,
+            battery_start: 1.0,
+            mass_kg: 0.0,
+            gesture_firmware: GestureFirmwareScenario::Directional,
+            rc_pilot_holds_hover: false,
+        }
     }
 }
 
+/// Injected faults. Times are seconds from the start; a negative time: never.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FaultScenario {
     /// Per camera read.
     pub i2c_error_rate: f64,
     pub serial_byte_error_rate: f64,
-    /// No camera frames reach the flight stack from this time on, for `camera_stall_s`
-    /// (negative: never).
+    /// No camera frames reach the flight stack from this time on, for `camera_stall_s`.
     pub camera_stall_at_s: f64,
     pub camera_stall_s: f64,
-    /// The pilot flips the RC's serial switch off at this time (negative: never).
+    /// The pilot flips the RC's serial switch off at this time.
     pub rc_switch_off_at_s: f64,
+    /// The daemon dies at this time (SIGKILL, a watchdog restart) and runs again after
+    /// `restart_gap_s`, knowing nothing of the flight.
+    pub restart_at_s: f64,
+    pub restart_gap_s: f64,
+    /// The camera browns out (keeps acknowledging, loses its registers); while
+    /// unconfigured its data reads `camera_brownout_fill` (0xFF or 0x00).
+    pub camera_brownout_at_s: f64,
+    pub camera_brownout_fill: u8,
+    /// The camera's output freezes for `camera_stuck_s`.
+    pub camera_stuck_at_s: f64,
+    pub camera_stuck_s: f64,
+    /// Every camera transaction is not acknowledged for `i2c_nack_s`.
+    pub i2c_nack_at_s: f64,
+    pub i2c_nack_s: f64,
+    /// The serial cable is out for `serial_unplug_s`: no bytes either way.
+    pub serial_unplug_at_s: f64,
+    pub serial_unplug_s: f64,
+    /// The RC link drops: the autopilot enters its emergency mode.
+    pub rc_link_lost_at_s: f64,
+    /// The pilot moves the flight-mode switch to height mode.
+    pub height_mode_at_s: f64,
+    /// The servos lose power: they stay where they are.
+    pub servo_power_off_at_s: f64,
+    /// The servo feedback keeps reading the values of this moment.
+    pub servo_feedback_stale_at_s: f64,
 }
 
 impl Default for FaultScenario {
@@ -110,15 +173,43 @@ impl Default for FaultScenario {
             camera_stall_at_s: -1.0,
             camera_stall_s: 0.0,
             rc_switch_off_at_s: -1.0,
+            restart_at_s: -1.0,
+            restart_gap_s: 1.0,
+            camera_brownout_at_s: -1.0,
+            camera_brownout_fill: 0xFF,
+            camera_stuck_at_s: -1.0,
+            camera_stuck_s: 0.0,
+            i2c_nack_at_s: -1.0,
+            i2c_nack_s: 0.0,
+            serial_unplug_at_s: -1.0,
+            serial_unplug_s: 0.0,
+            rc_link_lost_at_s: -1.0,
+            height_mode_at_s: -1.0,
+            servo_power_off_at_s: -1.0,
+            servo_feedback_stale_at_s: -1.0,
         }
     }
+}
+
+/// `start..start + length` contains `t_s` (a negative start: never).
+pub fn within(start_s: f64, length_s: f64, t_s: f64) -> bool {
+    start_s >= 0.0 && (start_s..start_s + length_s).contains(&t_s)
+}
+
+/// `t_s` is at or past `at_s` (a negative time: never).
+pub fn since(at_s: f64, t_s: f64) -> bool {
+    at_s >= 0.0 && t_s >= at_s
 }
 
 impl FaultScenario {
     /// Camera frames are withheld at `t_s`.
     pub fn camera_stalled(&self, t_s: f64) -> bool {
-        self.camera_stall_at_s >= 0.0
-            && (self.camera_stall_at_s..self.camera_stall_at_s + self.camera_stall_s).contains(&t_s)
+        within(self.camera_stall_at_s, self.camera_stall_s, t_s)
+    }
+
+    /// The daemon is not running at `t_s`.
+    pub fn daemon_down(&self, t_s: f64) -> bool {
+        within(self.restart_at_s, self.restart_gap_s, t_s)
     }
 }
 
@@ -215,10 +306,14 @@ impl Scenario {
             ("world.wind_mps", self.world.wind_mps, 0.0, 10.0),
             ("world.gust_mps", self.world.gust_mps, 0.0, 10.0),
             ("world.battery_start", self.world.battery_start, 0.05, 1.0),
-            ("world.mass_kg", self.world.mass_kg, 0.0, 1.5),
+            ("world.mass_kg", self.world.mass_kg, 0.0, 3.0),
             ("faults.i2c_error_rate", self.faults.i2c_error_rate, 0.0, 1.0),
             ("faults.serial_byte_error_rate", self.faults.serial_byte_error_rate, 0.0, 0.1),
             ("faults.camera_stall_s", self.faults.camera_stall_s, 0.0, 60.0),
+            ("faults.restart_gap_s", self.faults.restart_gap_s, 0.0, 30.0),
+            ("faults.camera_stuck_s", self.faults.camera_stuck_s, 0.0, 60.0),
+            ("faults.i2c_nack_s", self.faults.i2c_nack_s, 0.0, 60.0),
+            ("faults.serial_unplug_s", self.faults.serial_unplug_s, 0.0, 60.0),
         ];
         for (key, v, lo, hi) in checks {
             if !(v.is_finite() && (lo..=hi).contains(&v)) {

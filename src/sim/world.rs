@@ -5,7 +5,7 @@
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
 
-use irland_hal::asctec::emulator::{EmulatorConfig, EmulatorCore};
+use irland_hal::asctec::emulator::{EmulatorConfig, EmulatorCore, ModeSwitch};
 use irland_hal::camera::mock::{MockPixArt, MockPixArtHandle};
 use irland_hal::camera::Blob;
 use irland_hal::servo::mock::MockServos;
@@ -18,6 +18,7 @@ use rand_distr::{Distribution, Normal};
 use super::camera::{IrSensor, IrSensorParams};
 use super::carrier::{Carrier, CarrierParams};
 use super::quad::{ground_effect_ratio, BatteryParams, Quad, QuadParams, Sticks};
+use super::scenario::{since, within};
 use super::scenario::Scenario;
 use crate::estimate::geometry::{camera_from_body, wrap_angle, CameraModel};
 use crate::mission::MissionConfig;
@@ -147,7 +148,16 @@ impl World {
             blob_dropout_rate: scenario.camera.blob_dropout_rate,
             ..IrSensorParams::default()
         });
-        let mut core = EmulatorCore::new(EmulatorConfig::default(), rng.random());
+        let rc_thrust = if scenario.world.rc_pilot_holds_hover {
+            // The stick that hovers this vehicle on its battery at take-off.
+            let frac = (quad.weight_n() / quad_params.max_thrust_n).sqrt() * params.battery.full_v / quad.battery_v;
+            (frac * 4095.0).round() as i16
+        } else {
+            0
+        };
+        let emulator =
+            EmulatorConfig { rc_thrust, gesture_firmware: scenario.world.gesture_firmware.into(), ..Default::default() };
+        let mut core = EmulatorCore::new(emulator, rng.random());
         core.faults.byte_error_rate = scenario.faults.serial_byte_error_rate;
         let servo_cal = ServoCalibration::default();
         let servos =
@@ -185,6 +195,19 @@ impl World {
 
     pub fn on_deck(&self) -> bool {
         self.attached.is_some()
+    }
+
+    /// The thrust stick that hovers the vehicle now (its mass, its battery).
+    pub fn hover_stick(&self) -> f64 {
+        let frac = (self.quad.weight_n() / self.quad.params.max_thrust_n).sqrt() * self.params.battery.full_v
+            / self.quad.battery_v.max(1.0);
+        frac * 4095.0
+    }
+
+    /// The skids are clear of every surface by more than `margin_m` (airborne: a motor
+    /// stop or thrust cut here drops the vehicle).
+    pub fn airborne(&self, margin_m: f64) -> bool {
+        self.attached.is_none() && self.skid_height().0 > margin_m
     }
 
     fn camera_from_pattern(&self, pan: f64, tilt: f64) -> Matrix3<f64> {
@@ -318,9 +341,13 @@ impl World {
     fn update_autopilot(&mut self, devices: &Devices, now: f64) {
         let n = Normal::new(0.0, self.params.imu_noise_deg.to_radians().max(1e-12)).expect("σ > 0");
         let mut core = devices.autopilot.lock().unwrap_or_else(|e| e.into_inner());
-        let switch_off = self.scenario.faults.rc_switch_off_at_s;
-        if switch_off >= 0.0 && now >= switch_off {
+        let f = &self.scenario.faults;
+        if since(f.rc_switch_off_at_s, now) {
             core.serial_switch_on = false;
+        }
+        core.rc_link_lost = since(f.rc_link_lost_at_s, now);
+        if since(f.height_mode_at_s, now) {
+            core.mode_switch = ModeSwitch::Height;
         }
         core.vehicle.roll_rad = self.quad.roll_rad + n.sample(&mut self.rng);
         core.vehicle.pitch_rad = self.quad.pitch_rad + n.sample(&mut self.rng);
@@ -353,6 +380,24 @@ impl World {
             let (_, blobs, truth) = self.pending.pop_front().expect("checked");
             devices.camera.set_blobs(blobs);
             self.shown_truth = truth;
+        }
+        let f = self.scenario.faults;
+        let step = |at: f64| at >= 0.0 && (at..at + PHYSICS_DT_S).contains(&now);
+        if step(f.camera_brownout_at_s) {
+            devices.camera.set_unconfigured_fill(f.camera_brownout_fill);
+            devices.camera.power_cycle();
+        }
+        devices.camera.set_stuck(within(f.camera_stuck_at_s, f.camera_stuck_s, now));
+        if within(f.i2c_nack_at_s, f.i2c_nack_s, now) {
+            devices.camera.inject_nack(u32::MAX);
+        } else if step(f.i2c_nack_at_s + f.i2c_nack_s) {
+            devices.camera.inject_nack(0);
+        }
+        if step(f.servo_power_off_at_s) {
+            devices.servos.set_powered(false);
+        }
+        if step(f.servo_feedback_stale_at_s) {
+            devices.servos.freeze_feedback();
         }
         if self.scenario.faults.i2c_error_rate > 0.0
             && self.rng.random_bool(self.scenario.faults.i2c_error_rate * PHYSICS_DT_S / 0.004)

@@ -54,6 +54,8 @@ pub enum GestureFirmware {
     ToggleRight,
     /// Either full deflection toggles.
     ToggleEither,
+    /// On/off by stick disabled (the HL SDK's `SF_SDK_DISABLE_MOTORONOFF_BY_STICK`).
+    Disabled,
 }
 
 /// The RC's flight-mode switch (channel 6).
@@ -109,6 +111,8 @@ pub struct EffectiveSticks {
     pub thrust: i16,
     /// Motors running.
     pub motors_on: bool,
+    /// The thrust comes from the serial interface (not the RC).
+    pub serial_thrust: bool,
 }
 
 const GESTURE_YAW: i16 = 2000;
@@ -312,7 +316,9 @@ impl EmulatorCore {
                         (GestureFirmware::ToggleLeft, true)
                         | (GestureFirmware::ToggleRight, false)
                         | (GestureFirmware::ToggleEither, _) => !self.motors_on,
-                        (GestureFirmware::ToggleLeft, false) | (GestureFirmware::ToggleRight, true) => self.motors_on,
+                        (GestureFirmware::ToggleLeft, false)
+                        | (GestureFirmware::ToggleRight, true)
+                        | (GestureFirmware::Disabled, _) => self.motors_on,
                     };
                     self.gesture_released = false;
                 }
@@ -332,6 +338,7 @@ impl EmulatorCore {
                     yaw: pick(ctrl::YAW, c.yaw.clamp(-2047, 2047), rc.yaw),
                     thrust: pick(ctrl::THRUST, c.thrust.clamp(0, 4095), rc.thrust),
                     motors_on: self.motors_on,
+                    serial_thrust: c.ctrl & ctrl::THRUST != 0,
                 }
             }
             _ => rc,
@@ -438,6 +445,7 @@ mod tests {
             (GestureFirmware::ToggleLeft, [true, false, false]),
             (GestureFirmware::ToggleRight, [false, false, true]),
             (GestureFirmware::ToggleEither, [true, false, true]),
+            (GestureFirmware::Disabled, [false, false, false]),
         ] {
             let mut core = firmware(f);
             let got = [gesture(&mut core, -2047, 0.0), gesture(&mut core, -2047, 1.0), gesture(&mut core, 2047, 2.0)];

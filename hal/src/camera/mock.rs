@@ -1,9 +1,11 @@
 //! Register-level emulator of the PixArt sensor, an `embedded_hal::i2c::I2c` device.
 //!
 //! It behaves as the driver sees the chip: writes go to auto-incrementing registers, a
-//! one-byte write sets the read pointer, data reads are all `0xFF` until CONTROL holds
+//! one-byte write sets the read pointer, data reads are all `0xFF` (or, as the sources
+//! leave open, `0x00`: [`MockPixArtHandle::set_unconfigured_fill`]) until CONTROL holds
 //! `0x08`, the MODE register selects basic/extended/full output, and reads from 0x36 start
-//! with a header byte. A [`MockPixArtHandle`] lets a test or the simulator set the blobs
+//! with a header byte. Configuration registers read back as written, or — for a chip whose
+//! registers are write-only, which the sources do not rule out — as zeros. A [`MockPixArtHandle`] lets a test or the simulator set the blobs
 //! and inject faults while the driver owns the bus.
 
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -25,6 +27,9 @@ struct State {
     torn_reads: u32,
     stuck: bool,
     transactions: u64,
+    /// What data reads give while the sensor is not running.
+    unconfigured_fill: u8,
+    write_only_registers: bool,
 }
 
 impl Default for State {
@@ -39,6 +44,8 @@ impl Default for State {
             torn_reads: 0,
             stuck: false,
             transactions: 0,
+            unconfigured_fill: 0xFF,
+            write_only_registers: false,
         }
     }
 }
@@ -47,7 +54,7 @@ impl State {
     /// Object data as the sensor lays it out for the current mode.
     fn data(&self, blobs: &[Option<Blob>; 4]) -> Vec<u8> {
         if self.registers[Register::CONTROL as usize] != CONTROL_RUN {
-            return vec![0xFF; 36];
+            return vec![self.unconfigured_fill; 36];
         }
         match self.registers[Register::MODE as usize] & 0x0F {
             0x01 => {
@@ -103,7 +110,7 @@ impl State {
                 let old_half = if self.torn_reads.is_multiple_of(2) { k < 6 } else { k >= 6 };
                 let src = if torn && old_half { &old } else { &data };
                 src.get(k).copied().unwrap_or(0xFF)
-            } else if reg == Register::DATA {
+            } else if reg == Register::DATA || self.write_only_registers {
                 0x00
             } else {
                 self.registers[reg as usize]
@@ -190,11 +197,28 @@ impl MockPixArtHandle {
         self.lock().registers[reg as usize]
     }
 
-    /// Simulates a power cycle: all registers return to zero (the sensor stops).
+    /// Overwrites register `reg` (a glitch that corrupts one setting).
+    pub fn set_register(&self, reg: u8, value: u8) {
+        self.lock().registers[reg as usize] = value;
+    }
+
+    /// Simulates a power cycle or a brown-out: all registers return to zero (the sensor
+    /// stops, still acknowledging).
     pub fn power_cycle(&self) {
         let mut s = self.lock();
         s.registers = [0u8; 256];
         s.pointer = 0;
+    }
+
+    /// What data reads return while the sensor is not running: `0xFF` (the default) or
+    /// `0x00`, which decodes as blobs at (0, 0).
+    pub fn set_unconfigured_fill(&self, fill: u8) {
+        self.lock().unconfigured_fill = fill;
+    }
+
+    /// Configuration registers read as zeros instead of what was written.
+    pub fn set_write_only_registers(&self, write_only: bool) {
+        self.lock().write_only_registers = write_only;
     }
 
     /// I²C transactions served.

@@ -41,6 +41,15 @@ pub const EXTENDED_READ_LEN: usize = 13;
 /// Consecutive failed reads after which the initialisation is run again.
 pub const REINIT_AFTER_ERRORS: u32 = 5;
 
+/// Empty or implausible frames for this long: the sensor is configured again. A sensor
+/// that browned out keeps acknowledging but has lost its registers, and returns either
+/// nothing (0xFF) or zeros that decode as blobs at (0, 0).
+pub const REINIT_AFTER_SUSPECT_S: f64 = 0.5;
+
+/// The configuration registers are read back this often, where the sensor reads them back
+/// at all (the sources do not say it does: it is probed after each initialisation).
+pub const VERIFY_EVERY_S: f64 = 1.0;
+
 /// Reads of one poll before giving up on a torn frame.
 const MAX_READS_PER_POLL: usize = 4;
 
@@ -152,6 +161,22 @@ pub fn decode_extended(data: &[u8; 12]) -> [Option<Blob>; 4] {
     out
 }
 
+/// Drops records no real blob makes: all-zero records (an unconfigured sensor that reads
+/// zeros) and repeats of an earlier slot's record. Returns how many were dropped.
+pub fn reject_implausible(data: &[u8; 12], slots: &mut [Option<Blob>; 4]) -> usize {
+    let mut dropped = 0;
+    for i in 0..4 {
+        let rec = &data[3 * i..3 * i + 3];
+        let zero = rec == [0, 0, 0];
+        let repeat = slots[i].is_some() && (0..i).any(|j| slots[j].is_some() && &data[3 * j..3 * j + 3] == rec);
+        if slots[i].is_some() && (zero || repeat) {
+            slots[i] = None;
+            dropped += 1;
+        }
+    }
+    dropped
+}
+
 /// Encodes blobs as the sensor would (the inverse of [`decode_extended`]).
 pub fn encode_extended(slots: &[Option<Blob>; 4]) -> [u8; 12] {
     let mut out = [0xFF; 12];
@@ -178,6 +203,12 @@ pub struct PixArt<I2C, D> {
     configured: bool,
     /// Delay after each initialisation write, milliseconds.
     write_delay_ms: u32,
+    /// Since when frames have been empty or implausible.
+    suspect_since_s: Option<f64>,
+    /// The sensor reads its configuration registers back (probed after initialising).
+    reads_back: Option<bool>,
+    last_verified_s: f64,
+    reinits: u64,
 }
 
 impl<I2C: I2c, D: DelayNs> PixArt<I2C, D> {
@@ -192,6 +223,10 @@ impl<I2C: I2c, D: DelayNs> PixArt<I2C, D> {
             consecutive_errors: 0,
             configured: false,
             write_delay_ms: 10,
+            suspect_since_s: None,
+            reads_back: None,
+            last_verified_s: 0.0,
+            reinits: 0,
         }
     }
 
@@ -234,9 +269,38 @@ impl<I2C: I2c, D: DelayNs> PixArt<I2C, D> {
         self.write(&[Register::MODE, MODE_EXTENDED])?;
         self.write(&[Register::CONTROL, CONTROL_RUN])?;
         self.delay.delay_ms(100u32.saturating_sub(self.write_delay_ms));
+        if self.reads_back.is_none() {
+            let reads_back = self.registers_as_written()?;
+            if !reads_back {
+                tracing::info!("PixArt camera does not read its registers back: configuration checks off");
+            }
+            self.reads_back = Some(reads_back);
+        }
         self.configured = true;
         self.last = None;
+        self.suspect_since_s = None;
         Ok(())
+    }
+
+    /// CONTROL and MODE read back as the initialisation wrote them.
+    fn registers_as_written(&mut self) -> Result<bool, PixArtError<I2C::Error>> {
+        let mut control = [0u8; 1];
+        let mut mode = [0u8; 1];
+        self.i2c.write_read(ADDRESS, &[Register::CONTROL], &mut control).map_err(Self::map_err)?;
+        self.i2c.write_read(ADDRESS, &[Register::MODE], &mut mode).map_err(Self::map_err)?;
+        Ok(control[0] == CONTROL_RUN && mode[0] == MODE_EXTENDED)
+    }
+
+    /// Starts over at the next read, saying why.
+    fn reinitialise(&mut self, why: &str) {
+        self.reinits += 1;
+        tracing::warn!(count = self.reinits, "PixArt camera: {why}: initialising again");
+        self.configured = false;
+    }
+
+    /// Initialisations repeated after a fault (errors, implausible frames, lost registers).
+    pub fn reinits(&self) -> u64 {
+        self.reinits
     }
 
     fn read_raw(&mut self) -> Result<[u8; 12], PixArtError<I2C::Error>> {
@@ -267,7 +331,7 @@ impl<I2C: I2c, D: DelayNs> PixArt<I2C, D> {
                 self.consecutive_errors += 1;
                 if self.consecutive_errors >= REINIT_AFTER_ERRORS {
                     // The camera holds no state worth keeping: start over on the next poll.
-                    self.configured = false;
+                    self.reinitialise("read errors in a row");
                     self.consecutive_errors = 0;
                 }
             }
@@ -295,14 +359,33 @@ where
     }
 
     fn read_frame(&mut self, now_s: Seconds) -> Result<IrFrame, Self::Error> {
+        if self.configured && self.reads_back == Some(true) && now_s - self.last_verified_s >= VERIFY_EVERY_S {
+            self.last_verified_s = now_s;
+            let r = self.registers_as_written();
+            if !self.track_error(r)? {
+                self.reinitialise("configuration registers lost");
+            }
+        }
         if !self.configured {
             self.configure()?;
+            self.last_verified_s = now_s;
         }
         let r = self.read_coherent();
         let data = self.track_error(r)?;
         let repeated = self.last == Some(data);
         self.last = Some(data);
-        let slots = decode_extended(&data).map(|s| s.map(|b| self.flips.apply(b)));
+        let mut slots = decode_extended(&data);
+        let dropped = reject_implausible(&data, &mut slots);
+        if dropped > 0 || slots.iter().all(Option::is_none) {
+            let since = *self.suspect_since_s.get_or_insert(now_s);
+            if now_s - since >= REINIT_AFTER_SUSPECT_S {
+                self.suspect_since_s = None;
+                self.reinitialise("no plausible frame for 0.5 s");
+            }
+        } else {
+            self.suspect_since_s = None;
+        }
+        let slots = slots.map(|s| s.map(|b| self.flips.apply(b)));
         Ok(IrFrame { t_sample_s: now_s, slots, repeated, mount_rad: None })
     }
 }
@@ -334,6 +417,23 @@ mod tests {
         let mut data = [0xFF; 12];
         data[..3].copy_from_slice(&[0x58, 0x00, 0xFF]);
         assert_eq!(decode_extended(&data)[0], None);
+    }
+
+    #[test]
+    fn zero_and_repeated_records_are_dropped() {
+        let mut data = encode_extended(&[
+            Some(Blob { u_px: 300, v_px: 200, size: 2 }),
+            Some(Blob { u_px: 300, v_px: 200, size: 2 }),
+            None,
+            Some(Blob { u_px: 600, v_px: 200, size: 2 }),
+        ]);
+        data[6..9].copy_from_slice(&[0, 0, 0]);
+        let mut slots = decode_extended(&data);
+        assert_eq!(slots.iter().flatten().count(), 4, "all four decode");
+        assert_eq!(reject_implausible(&data, &mut slots), 2);
+        assert_eq!(slots.map(|s| s.map(|b| b.u_px)), [Some(300), None, None, Some(600)]);
+        let mut zeros = decode_extended(&[0; 12]);
+        assert_eq!(reject_implausible(&[0; 12], &mut zeros), 4);
     }
 
     #[test]

@@ -27,6 +27,10 @@ struct State {
     /// Physical slew rate of the servo (not the commanded limit), rad/s.
     slew_rad_s: f64,
     rng: ChaCha8Rng,
+    /// The servo supply is on (off: the servos stay where they are).
+    powered: bool,
+    /// The feedback keeps returning these angles (a stuck ADC).
+    frozen_feedback: Option<(f64, f64)>,
 }
 
 impl State {
@@ -34,7 +38,7 @@ impl State {
         let dt = self.last_s.map_or(0.0, |t| (now_s - t).max(0.0));
         self.last_s = Some(now_s);
         for a in &mut self.axes {
-            if a.enabled {
+            if a.enabled && self.powered {
                 let step = self.slew_rad_s * dt;
                 a.angle_rad += (a.target_rad - a.angle_rad).clamp(-step, step);
             }
@@ -66,6 +70,8 @@ impl MockServos {
                 noise_rad: noise_deg.to_radians(),
                 slew_rad_s: slew_dps.to_radians(),
                 rng: ChaCha8Rng::seed_from_u64(seed),
+                powered: true,
+                frozen_feedback: None,
             })),
         }
     }
@@ -80,6 +86,17 @@ impl MockServos {
         let mut s = self.state.lock().unwrap_or_else(|e| e.into_inner());
         s.advance(now_s);
         (s.axes[0].angle_rad, s.axes[1].angle_rad)
+    }
+
+    /// Switches the servo supply (off: they stop where they are, whatever the pulses).
+    pub fn set_powered(&self, powered: bool) {
+        self.state.lock().unwrap_or_else(|e| e.into_inner()).powered = powered;
+    }
+
+    /// From now on the feedback returns the angles of this moment (a stuck ADC).
+    pub fn freeze_feedback(&self) {
+        let mut s = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        s.frozen_feedback = Some((s.axes[0].angle_rad, s.axes[1].angle_rad));
     }
 
     /// Whether each output is driving (pan, tilt).
@@ -110,7 +127,7 @@ impl AngleFeedback for MockServos {
         let mut s = self.state.lock().unwrap_or_else(|e| e.into_inner());
         s.advance(now_s);
         let n = Normal::new(0.0, s.noise_rad.max(1e-12)).expect("positive σ");
-        let (p, t) = (s.axes[0].angle_rad, s.axes[1].angle_rad);
+        let (p, t) = s.frozen_feedback.unwrap_or((s.axes[0].angle_rad, s.axes[1].angle_rad));
         Ok((p + n.sample(&mut s.rng), t + n.sample(&mut s.rng)))
     }
 }

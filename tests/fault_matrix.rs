@@ -1,0 +1,216 @@
+//! The fault matrix of `docs/safety.md`, flown closed-loop in the simulator through the
+//! real HAL code (PixArt driver on the register-level emulator, the AscTec codec and
+//! command scheduler against the byte-level emulator). Every row passes only if the
+//! world saw no motor stop and no thrust cut while the skids were clear of the deck, no
+//! motors left running on the deck unannounced, and the row's documented outcome.
+
+use irland::config::Config;
+use irland::mission::State;
+use irland::sim::flight::{run_flight, FlightOptions, FlightResult};
+use irland::sim::quad::QuadParams;
+use irland::sim::scenario::{GestureFirmwareScenario, Scenario};
+
+/// Mission timeline of the built-in scenarios (seconds): departure 2.3–5.3, tracking
+/// 5.4–15.4, approach 15.4–18.3, landing 18.3–20.4.
+const IN_DEPARTURE_S: f64 = 3.5;
+const IN_TRACKING_S: f64 = 9.0;
+const IN_APPROACH_S: f64 = 16.5;
+const IN_LANDING_S: f64 = 18.6;
+
+fn scenario(name: &str, edit: impl FnOnce(&mut Scenario)) -> Scenario {
+    let mut s = Scenario::built_in(name).expect("built in");
+    edit(&mut s);
+    s
+}
+
+fn fly(s: &Scenario, seed: u64) -> FlightResult {
+    run_flight(s, &Config::default(), seed, FlightOptions { max_time_s: 60.0, ..FlightOptions::default() })
+}
+
+fn reasons(r: &FlightResult) -> Vec<String> {
+    r.transitions.iter().map(|t| format!("{} → {}: {}", t.from, t.to, t.reason)).collect()
+}
+
+/// The pass condition every row shares.
+fn assert_no_drop(r: &FlightResult) {
+    assert!(r.safety.clean(), "no-drop rule broken: {:?}\n{:#?}", r.safety, reasons(r));
+}
+
+fn assert_landed(r: &FlightResult) {
+    assert_no_drop(r);
+    assert!(r.success, "{:?}\n{:#?}", r.failure, reasons(r));
+}
+
+fn assert_released(r: &FlightResult, why: &str) {
+    assert_no_drop(r);
+    let t = r.transitions.last().expect("transitions");
+    assert_eq!(t.to, State::Manual, "{:#?}", reasons(r));
+    assert!(t.reason.contains(why) && t.alarm, "{t:?}");
+}
+
+#[test]
+fn restart_in_flight_takes_over_in_every_phase() {
+    // A one-second gap (a watchdog restart) while the RC pilot holds the thrust stick at
+    // hover: on the circle the pattern stays in view and the new process takes over.
+    for (phase, at) in [
+        ("departure", IN_DEPARTURE_S),
+        ("tracking", IN_TRACKING_S),
+        ("approach", IN_APPROACH_S),
+        ("landing", IN_LANDING_S),
+    ] {
+        let s = scenario("circle-cw", |s| {
+            s.faults.restart_at_s = at;
+            s.world.rc_pilot_holds_hover = true;
+        });
+        let r = fly(&s, 3);
+        assert_eq!(r.restarts, 1);
+        assert_landed(&r);
+        let resumed = r.transitions.iter().find(|t| t.at_s > at).expect("a transition after the restart");
+        assert!(resumed.reason.contains("taking over at tracking"), "restarted in {phase}: {:#?}", reasons(&r));
+    }
+    // On the turning carrier the pattern turns out of the still camera's view during the
+    // gap: the new process announces that the pilot keeps the vehicle.
+    let s = scenario("rotate-ccw", |s| {
+        s.faults.restart_at_s = IN_TRACKING_S;
+        s.world.rc_pilot_holds_hover = true;
+    });
+    assert_released(&fly(&s, 3), "pattern not in view: released to the RC pilot");
+}
+
+#[test]
+fn camera_brown_out_is_recovered_whatever_the_sensor_reads() {
+    for fill in [0xFF, 0x00] {
+        let s = scenario("circle-cw", |s| {
+            s.faults.camera_brownout_at_s = IN_TRACKING_S;
+            s.faults.camera_brownout_fill = fill;
+        });
+        // Found by the configuration read-back or after 0.5 s of empty or implausible
+        // frames; the stack coasts or holds meanwhile.
+        assert_landed(&fly(&s, 4));
+    }
+}
+
+#[test]
+fn a_stuck_camera_is_a_lost_pattern_held_until_it_moves_again() {
+    let s = scenario("circle-cw", |s| {
+        s.faults.camera_stuck_at_s = IN_TRACKING_S;
+        s.faults.camera_stuck_s = 2.0;
+    });
+    let r = fly(&s, 5);
+    assert_landed(&r);
+    let lost = r.transitions.iter().find(|t| t.to == State::Lost).expect("lost");
+    assert!(lost.at_s - IN_TRACKING_S < 1.0, "{lost:?}");
+}
+
+#[test]
+fn an_i2c_nack_storm_is_coasted_and_recovered() {
+    let s = scenario("circle-cw", |s| {
+        s.faults.i2c_nack_at_s = IN_TRACKING_S;
+        s.faults.i2c_nack_s = 1.5;
+    });
+    let r = fly(&s, 6);
+    assert_landed(&r);
+    assert!(reasons(&r).iter().any(|t| t.contains("pattern reacquired")), "{:#?}", reasons(&r));
+}
+
+#[test]
+fn stale_servo_feedback_and_servo_power_loss_never_drop_the_vehicle() {
+    for stale in [true, false] {
+        let s = scenario("circle-cw", |s| {
+            if stale {
+                s.faults.servo_feedback_stale_at_s = IN_TRACKING_S;
+            } else {
+                s.faults.servo_power_off_at_s = IN_TRACKING_S;
+            }
+        });
+        let r = fly(&s, 7);
+        assert_no_drop(&r);
+        // Either it lands, or the pattern leaves the frozen view and the pilot gets it.
+        let last = r.transitions.last().expect("transitions");
+        assert!(r.success || last.to == State::Manual, "{:?} {:#?}", r.failure, reasons(&r));
+    }
+}
+
+#[test]
+fn a_serial_unplug_falls_back_to_the_pilot_and_the_mission_continues_when_replugged() {
+    let s = scenario("rotate-ccw", |s| {
+        s.faults.serial_unplug_at_s = IN_TRACKING_S;
+        s.faults.serial_unplug_s = 1.0;
+        s.world.rc_pilot_holds_hover = true;
+    });
+    assert_landed(&fly(&s, 8));
+}
+
+#[test]
+fn autopilot_emergency_height_mode_and_the_serial_switch_release_to_the_pilot() {
+    let emergency = scenario("circle-cw", |s| s.faults.rc_link_lost_at_s = IN_TRACKING_S);
+    assert_released(&fly(&emergency, 9), "autopilot emergency");
+    let height = scenario("circle-cw", |s| s.faults.height_mode_at_s = IN_TRACKING_S);
+    assert_released(&fly(&height, 9), "left attitude mode");
+    let switch = scenario("circle-cw", |s| s.faults.rc_switch_off_at_s = IN_TRACKING_S);
+    let r = fly(&switch, 9);
+    assert_no_drop(&r);
+    assert_eq!(r.transitions.last().map(|t| t.to), Some(State::Manual));
+}
+
+#[test]
+fn a_critical_battery_lands_from_tracking() {
+    let s = scenario("circle-cw", |s| s.world.battery_start = 0.06);
+    let r = fly(&s, 10);
+    assert_landed(&r);
+    assert!(reasons(&r).iter().any(|t| t.contains("battery low")), "{:#?}", reasons(&r));
+}
+
+/// The take-off mass that hovers at `fraction` of the configured hover thrust.
+fn mass_for(fraction: f64) -> f64 {
+    let cfg = Config::default();
+    QuadParams::mass_for_hover_stick(fraction * cfg.control.hover.initial, QuadParams::default().max_thrust_n)
+}
+
+#[test]
+fn the_takeoff_finds_its_thrust_from_minus_25_to_plus_35_percent_of_the_configured_hover() {
+    for fraction in [0.75, 0.85, 1.0, 1.15, 1.25, 1.35] {
+        for (name, seed) in [("circle-cw", 11), ("rotate-ccw", 12)] {
+            let s = scenario(name, |s| s.world.mass_kg = mass_for(fraction));
+            assert_landed(&fly(&s, seed));
+        }
+    }
+    // Heavier still: the first ceiling is not enough, the retry finds it.
+    let s = scenario("circle-cw", |s| s.world.mass_kg = mass_for(1.5));
+    let r = fly(&s, 11);
+    assert_landed(&r);
+    assert!(reasons(&r).iter().any(|t| t.contains("trying up to 160 %")), "{:#?}", reasons(&r));
+}
+
+#[test]
+fn a_vehicle_too_heavy_to_lift_stops_its_motors_on_the_deck() {
+    let s = scenario("circle-cw", |s| s.world.mass_kg = mass_for(1.85));
+    let r = fly(&s, 13);
+    assert_no_drop(&r);
+    let t = r.transitions.iter().find(|t| t.to == State::Idle).expect("back to idle");
+    assert!(t.reason.contains("no lift-off at 160 %"), "{:#?}", reasons(&r));
+    assert!(r.contacts.is_empty(), "never left the deck");
+}
+
+#[test]
+fn every_motor_gesture_firmware_starts_and_stops_the_motors() {
+    for firmware in [
+        GestureFirmwareScenario::Directional,
+        GestureFirmwareScenario::ToggleLeft,
+        GestureFirmwareScenario::ToggleRight,
+        GestureFirmwareScenario::ToggleEither,
+    ] {
+        let s = scenario("rotate-ccw", |s| s.world.gesture_firmware = firmware);
+        let r = fly(&s, 14);
+        assert_landed(&r);
+    }
+}
+
+#[test]
+fn a_firmware_that_ignores_the_gesture_leaves_the_motors_off_and_says_so() {
+    let s = scenario("rotate-ccw", |s| s.world.gesture_firmware = GestureFirmwareScenario::Disabled);
+    let r = fly(&s, 15);
+    assert_no_drop(&r);
+    let t = r.transitions.iter().find(|t| t.to == State::Idle).expect("back to idle");
+    assert!(t.reason.contains("motors did not start"), "{:#?}", reasons(&r));
+}
