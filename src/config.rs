@@ -274,11 +274,14 @@ pub struct DaemonConfig {
     pub camera_stale_ms: u64,
     /// Give up the whole run after this long (0: never).
     pub max_run_s: f64,
+    /// Where the daemon keeps what must survive a restart (the airborne marker); the
+    /// systemd unit's `StateDirectory=` is `/var/lib/irland`. None: nothing is kept.
+    pub state_dir: Option<PathBuf>,
 }
 
 impl Default for DaemonConfig {
     fn default() -> Self {
-        DaemonConfig { exit_after_landing: false, camera_stale_ms: 40, max_run_s: 0.0 }
+        DaemonConfig { exit_after_landing: false, camera_stale_ms: 40, max_run_s: 0.0, state_dir: None }
     }
 }
 

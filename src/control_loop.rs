@@ -14,10 +14,10 @@ use mavlink::dialects::common::MavSeverity;
 
 use crate::groundstation::{FromControl, Snapshot, ToControl};
 use crate::mission::{AutopilotStatus, Command, State, Transition};
-use irland_hal::asctec::codec::flight_mode;
 use crate::record::frames::RawFrame;
 use crate::record::FlightRecord;
 use crate::stack::{FlightStack, FrameInput, StackConfig, StackOutput, VehicleInput};
+use irland_hal::asctec::codec::flight_mode;
 
 /// Telemetry attitude older than this is not used: the IMU frame is polled every 40 ms,
 /// so two missed polls make it stale.
@@ -199,6 +199,8 @@ pub struct ControlLoop {
     landing_started_s: Option<f64>,
     camera_errors: u64,
     autopilot: AutopilotWatch,
+    /// Texts for the ground station at the next step.
+    announcements: Vec<String>,
 }
 
 /// What the loop remembers of the autopilot's reports, to tell news from repeats.
@@ -220,7 +222,13 @@ const AUTOPILOT_REPORT_EVERY_S: f64 = 5.0;
 impl AutopilotWatch {
     /// Reads this step's telemetry: the serial switch (both sources must say on), the
     /// status word, and the news for the ground station.
-    fn update(&mut self, tel: &TelemetryInput, use_flight_mode: bool, now_s: f64, to_gcs: &mut Vec<FromControl>) -> Option<bool> {
+    fn update(
+        &mut self,
+        tel: &TelemetryInput,
+        use_flight_mode: bool,
+        now_s: f64,
+        to_gcs: &mut Vec<FromControl>,
+    ) -> Option<bool> {
         let mut say = |severity, text: String| {
             tracing::warn!("{text}");
             to_gcs.push(FromControl::Text { severity, text });
@@ -231,7 +239,10 @@ impl AutopilotWatch {
             AutopilotStatus::from_flight_mode,
         );
         if status.emergency && !self.status.emergency {
-            say(MavSeverity::MAV_SEVERITY_CRITICAL, "autopilot: emergency mode (RC link lost), serial interface off".into());
+            say(
+                MavSeverity::MAV_SEVERITY_CRITICAL,
+                "autopilot: emergency mode (RC link lost), serial interface off".into(),
+            );
         }
         if status.known && !status.attitude_mode && (self.status.attitude_mode || !self.status.known) {
             say(MavSeverity::MAV_SEVERITY_WARNING, "autopilot: not in attitude mode (flight-mode switch)".into());
@@ -245,7 +256,11 @@ impl AutopilotWatch {
                     let on = |b: bool| if b { "on" } else { "off" };
                     say(
                         MavSeverity::MAV_SEVERITY_WARNING,
-                        format!("serial switch: RC channel 5 reads {}, LL_STATUS reads {}: taken as off", on(rc), on(bit)),
+                        format!(
+                            "serial switch: RC channel 5 reads {}, LL_STATUS reads {}: taken as off",
+                            on(rc),
+                            on(bit)
+                        ),
                     );
                 }
                 self.switch_disagreement = disagree;
@@ -254,7 +269,10 @@ impl AutopilotWatch {
             (rc, bit) => rc.or(bit),
         };
         if tel.gesture_attempts_failed > self.gesture_attempts_failed {
-            say(MavSeverity::MAV_SEVERITY_WARNING, "motor gesture attempt failed: LL_STATUS unchanged, retrying".into());
+            say(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "motor gesture attempt failed: LL_STATUS unchanged, retrying".into(),
+            );
         }
         self.gesture_attempts_failed = tel.gesture_attempts_failed;
         if let Some(c) = tel.chksum_error {
@@ -263,7 +281,10 @@ impl AutopilotWatch {
                 if self.last_chksum_report_s.is_none_or(|t| now_s - t >= AUTOPILOT_REPORT_EVERY_S) {
                     self.last_chksum_report_s = Some(now_s);
                     let n = self.chksum_errors;
-                    say(MavSeverity::MAV_SEVERITY_WARNING, format!("autopilot: {n} commands with a bad checksum so far"));
+                    say(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        format!("autopilot: {n} commands with a bad checksum so far"),
+                    );
                 }
             }
             self.chksum_error = Some(c);
@@ -290,6 +311,7 @@ impl ControlLoop {
             landing_started_s: None,
             camera_errors: 0,
             autopilot: AutopilotWatch::default(),
+            announcements: Vec::new(),
         }
     }
 
@@ -304,6 +326,11 @@ impl ControlLoop {
     /// Every state change so far.
     pub fn transitions(&self) -> &[Transition] {
         &self.transitions
+    }
+
+    /// Tells the ground station (and the log) `text` at the next step, as a warning.
+    pub fn announce(&mut self, text: impl Into<String>) {
+        self.announcements.push(text.into());
     }
 
     /// When the last landing started.
@@ -338,7 +365,11 @@ impl ControlLoop {
             attitude_rad: tel.attitude_rad.filter(|_| fresh),
             imu_heading_rad: tel.heading_rad.filter(|_| fresh),
         };
-        let mut to_gcs = Vec::new();
+        let mut to_gcs: Vec<FromControl> = self
+            .announcements
+            .drain(..)
+            .map(|text| FromControl::Text { severity: MavSeverity::MAV_SEVERITY_WARNING, text })
+            .collect();
         let switch = self.autopilot.update(&tel, self.cfg.use_flight_mode, now, &mut to_gcs);
         let vehicle = VehicleInput {
             flying: tel.flying,
@@ -371,10 +402,7 @@ impl ControlLoop {
             to_gcs.push(FromControl::CommandResult { id, refusal: out.refused.filter(|r| r.command == cmd) });
         }
         if let Some(t) = &out.transition {
-            to_gcs.push(FromControl::Text {
-                severity: severity_of(t),
-                text: format!("state: {}: {}", t.to, t.reason),
-            });
+            to_gcs.push(FromControl::Text { severity: severity_of(t), text: format!("state: {}: {}", t.to, t.reason) });
             tracing::info!(from = %t.from, to = %t.to, reason = %t.reason, "state: {}", t.to);
             if t.to == State::Landing {
                 self.landing_started_s = Some(now);
@@ -476,6 +504,52 @@ mod tests {
             servo_errors: 0,
             requests: Vec::new(),
         }
+    }
+
+    #[test]
+    fn a_loop_started_with_the_motors_running_never_stops_them_and_says_who_has_the_vehicle() {
+        let mut l = ControlLoop::new(StackConfig::default(), LoopConfig::of(&crate::config::Config::default()));
+        l.announce("restarted in flight");
+        let mut texts = Vec::new();
+        for i in 0..1250 {
+            let mut inp = input(i as f64 * 0.004);
+            inp.telemetry.flying = true;
+            inp.telemetry.flight_mode = Some(0x61);
+            let out = l.step(inp);
+            assert_ne!(out.request, AutopilotRequest::StopMotors, "step {i}");
+            texts.extend(out.to_gcs.into_iter().filter_map(|m| match m {
+                FromControl::Text { severity, text } => Some((severity, text)),
+                _ => None,
+            }));
+        }
+        assert_eq!(l.state(), State::Manual);
+        assert_eq!(texts[0].1, "restarted in flight");
+        let released = texts.iter().find(|(_, t)| t.contains("released to the RC pilot")).expect("announced");
+        assert_eq!(released.0, MavSeverity::MAV_SEVERITY_CRITICAL);
+    }
+
+    #[test]
+    fn switch_sources_that_disagree_read_as_off_and_are_reported_once() {
+        let mut l = ControlLoop::new(StackConfig::default(), LoopConfig::of(&crate::config::Config::default()));
+        let mut reports = 0;
+        for i in 0..10 {
+            let mut inp = input(i as f64 * 0.004);
+            inp.telemetry.flight_mode = Some(0x41); // the switch bit clear, RC channel on
+            let out = l.step(inp);
+            reports += out
+                .to_gcs
+                .iter()
+                .filter(|m| matches!(m, FromControl::Text { text, .. } if text.contains("taken as off")))
+                .count();
+            let mut take_off = input(i as f64 * 0.004 + 0.002);
+            take_off.telemetry.flight_mode = Some(0x41);
+            take_off.requests.push(ToControl::Command { id: i, command: Command::Takeoff });
+            let out = l.step(take_off);
+            assert!(
+                matches!(out.to_gcs.last(), Some(FromControl::CommandResult { refusal: Some(r), .. }) if r.reason == "serial switch on the RC is off")
+            );
+        }
+        assert_eq!(reports, 1);
     }
 
     #[test]

@@ -110,8 +110,10 @@ fn the_control_loop_step_allocates_only_on_state_changes() {
     use irland::stack::StackConfig;
     let mut cfg = StackConfig::default();
     cfg.mission.auto_takeoff = true;
-    let mut control =
-        ControlLoop::new(cfg, LoopConfig { exit_after_landing: false, max_run_s: 0.0, camera_stale_s: 0.04, use_flight_mode: true });
+    let mut control = ControlLoop::new(
+        cfg,
+        LoopConfig { exit_after_landing: false, max_run_s: 0.0, camera_stale_s: 0.04, use_flight_mode: true },
+    );
     let cam = CameraModel::default();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
     use rand::RngExt;

@@ -43,3 +43,32 @@ async fn two_runs_of_the_daemon_are_identical() {
     assert_eq!(a.transitions, b.transitions, "same times, states and reasons");
     assert_eq!(a.touchdown_m, b.touchdown_m);
 }
+
+#[tokio::test(start_paused = true)]
+async fn the_airborne_marker_is_kept_in_flight_and_stops_an_automatic_takeoff_after_a_restart() {
+    let dir = tempfile::tempdir().unwrap();
+    let state = format!("daemon.state_dir=\"{}\"", dir.path().display());
+    let marker = dir.path().join(irland::daemon::marker::FILE);
+    // A whole mission: the marker is set in the air and gone after the landing.
+    let watch = {
+        let marker = marker.clone();
+        tokio::spawn(async move {
+            let mut seen = false;
+            for _ in 0..3000 {
+                tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+                seen |= marker.exists();
+            }
+            seen
+        })
+    };
+    let report = fly(sim_config("rotate-ccw", &[&state])).await;
+    assert_eq!(report.exit, Exit::Landed);
+    assert!(watch.await.unwrap(), "the marker existed during the flight");
+    tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    assert!(!marker.exists(), "cleared after the landing");
+    // Left behind by a run that died in the air: the next run does not take off by itself.
+    std::fs::write(&marker, "airborne\n").unwrap();
+    let report = fly(sim_config("rotate-ccw", &[&state, "daemon.max_run_s=4"])).await;
+    assert_eq!(report.exit, Exit::Timeout);
+    assert!(report.transitions.is_empty(), "{:?}", report.transitions);
+}

@@ -7,6 +7,7 @@
 
 pub mod cameras;
 pub mod devices;
+pub mod marker;
 pub mod metrics;
 pub mod servos;
 pub mod status;
@@ -63,6 +64,7 @@ struct ControlTask {
     dev: Opened,
     gcs: Option<GcsLink>,
     recorder: Option<RecorderThread>,
+    marker: Option<marker::AirborneMarker>,
     camera_stale: Duration,
     origin: Instant,
     latency: metrics::Histogram,
@@ -133,6 +135,9 @@ impl ControlTask {
                 last_poll_s = Some(f.t_sample_s);
             }
             self.dev.servos.command(out.pan_tilt_rad);
+            if let Some(m) = self.marker.as_mut() {
+                m.update(out.stack.state.airborne(), now);
+            }
             if let Some(sim) = &self.dev.sim {
                 sim.set_carrier_fast(out.stack.state == State::Tracking);
             }
@@ -169,7 +174,22 @@ impl ControlTask {
 /// run times out.
 pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Result<RunReport> {
     let origin = Instant::now();
-    let tunables = cfg.tunables().map_err(anyhow::Error::msg)?;
+    let mut tunables = cfg.tunables().map_err(anyhow::Error::msg)?;
+    let (marker, was_flying) = match &cfg.daemon.state_dir {
+        Some(dir) => {
+            let (m, found) = marker::AirborneMarker::open(dir)
+                .map_err(|e| anyhow::anyhow!("daemon.state_dir {}: {e}", dir.display()))?;
+            (Some(m), found)
+        }
+        None => (None, false),
+    };
+    if was_flying {
+        // The last run ended in the air: no automatic take-off; motors found running are
+        // taken over with the pattern in view, else left to the pilot (never stopped).
+        tracing::warn!("started again in flight (airborne marker): no automatic take-off");
+        tunables.stack.mission.auto_takeoff = false;
+        tunables.stack.mission.takeoff_on_switch = false;
+    }
     // The link opens before the devices: a bad address or key leaves them untouched.
     let gcs = match cfg.groundstation.enabled() {
         true => Some(groundstation::start(&cfg.groundstation, tunables, origin).await?),
@@ -192,11 +212,16 @@ pub async fn run(cfg: Config, shutdown: impl Future<Output = ()>) -> anyhow::Res
     };
     let (record_dir, recorder) = recorder.unzip();
     let cpu_start = metrics::cpu_seconds();
+    let mut control = ControlLoop::new(tunables.stack, LoopConfig::of(&cfg));
+    if was_flying {
+        control.announce("restarted in flight: taking over if the pattern is in view, else the RC pilot keeps it");
+    }
     let task = ControlTask {
-        control: ControlLoop::new(tunables.stack, LoopConfig::of(&cfg)),
+        control,
         dev,
         gcs,
         recorder,
+        marker,
         camera_stale: Duration::from_millis(cfg.daemon.camera_stale_ms),
         origin,
         latency: metrics::Histogram::default(),

@@ -777,7 +777,10 @@ impl Mission {
 
         if self.stopping && inp.flying && inp.gesture_given_up {
             // Never leave the motors running silently.
-            transition = self.release(now, "motors could not be stopped (every gesture failed): released to the RC pilot, stop them from the RC");
+            transition = self.release(
+                now,
+                "motors could not be stopped (every gesture failed): released to the RC pilot, stop them from the RC",
+            );
         }
         if self.stopping {
             if inp.flying {
@@ -857,10 +860,8 @@ impl Mission {
             None => {
                 let since = *self.running_unseen_since_s.get_or_insert(inp.now_s);
                 if inp.now_s - since >= self.cfg.resume_wait_s {
-                    *transition = self.release(
-                        inp.now_s,
-                        "motors running in the air, pattern not in view: released to the RC pilot",
-                    );
+                    *transition = self
+                        .release(inp.now_s, "motors running in the air, pattern not in view: released to the RC pilot");
                 }
                 Flight::Release
             }
@@ -901,8 +902,7 @@ impl Mission {
                 let deck = Vector3::new(p.x, p.y, s.deck_z_m.unwrap_or(p.z));
                 let lift = Vector3::new(p.x, p.y, deck.z + cfg.takeoff_height_m);
                 *climb = Some((deck, SetpointRamp::new(p, lift, cfg.ramp_speed_mps, cfg.ramp_accel_mps2)));
-                let why = format!("lifted off at {:.0} % of the configured hover thrust", s.fraction * 100.0);
-                tracing::info!("{why}");
+                tracing::info!("lifted off at {:.0} % of the configured hover thrust", s.fraction * 100.0);
             } else {
                 let fraction = s.fraction;
                 let on_deck = seen.zip(s.deck_z_m).is_some_and(|(p, d)| p.z - d <= cfg.liftoff_detect_m);
@@ -949,7 +949,13 @@ impl Mission {
 
     /// The take-off found no thrust that lifts: motors off where the estimate shows the
     /// vehicle still on the deck, else (the deck not seen) the RC pilot takes it.
-    fn give_up_takeoff(&mut self, on_deck: bool, now_s: f64, transition: &mut Option<Transition>, reason: String) -> Flight {
+    fn give_up_takeoff(
+        &mut self,
+        on_deck: bool,
+        now_s: f64,
+        transition: &mut Option<Transition>,
+        reason: String,
+    ) -> Flight {
         if on_deck {
             self.stopping = true;
             *transition = self.go(Phase::Idle, now_s, reason);
@@ -1144,7 +1150,10 @@ mod tests {
         }
         assert!((t - 0.35 / 0.3).abs() < 0.02, "ramped at 0.3/s: {t}");
         let up = pad + Vector3::new(0.0, 0.0, 0.03);
-        assert!(matches!(m.step(&input(t + 0.004, Some(up), true)).flight, Flight::Liftoff { .. }), "one step is noise");
+        assert!(
+            matches!(m.step(&input(t + 0.004, Some(up), true)).flight, Flight::Liftoff { .. }),
+            "one step is noise"
+        );
         assert!(matches!(m.step(&input(t + 0.008, Some(up), true)).flight, Flight::Position { .. }));
         assert_eq!(m.state(), State::Start, "climbing");
 

@@ -134,7 +134,7 @@ pub fn replay(run_dir: &Path, cfg: &Config) -> Result<ReplayReport, ReplayError>
     let flight: Vec<FlightRecord> = read_rows(&flight_path)?;
     let mut tunables: Tunables =
         cfg.tunables().map_err(|message| ReplayError::Bad { path: run_dir.into(), message })?;
-    let mut control = ControlLoop::new(tunables.stack, LoopConfig::of(&cfg));
+    let mut control = ControlLoop::new(tunables.stack, LoopConfig::of(cfg));
     let mut report = ReplayReport {
         steps: 0,
         flight_s: 0.0,

@@ -18,8 +18,8 @@ use rand_distr::{Distribution, Normal};
 use super::camera::{IrSensor, IrSensorParams};
 use super::carrier::{Carrier, CarrierParams};
 use super::quad::{ground_effect_ratio, BatteryParams, Quad, QuadParams, Sticks};
-use super::scenario::{since, within};
 use super::scenario::Scenario;
+use super::scenario::{since, within};
 use crate::estimate::geometry::{camera_from_body, wrap_angle, CameraModel};
 use crate::mission::MissionConfig;
 
@@ -155,8 +155,11 @@ impl World {
         } else {
             0
         };
-        let emulator =
-            EmulatorConfig { rc_thrust, gesture_firmware: scenario.world.gesture_firmware.into(), ..Default::default() };
+        let emulator = EmulatorConfig {
+            rc_thrust,
+            gesture_firmware: scenario.world.gesture_firmware.into(),
+            ..Default::default()
+        };
         let mut core = EmulatorCore::new(emulator, rng.random());
         core.faults.byte_error_rate = scenario.faults.serial_byte_error_rate;
         let servo_cal = ServoCalibration::default();

@@ -200,7 +200,9 @@ impl EmulatorCore {
 
     /// Serial commands are taken: switch on, RC link up, a command recently.
     fn serial_active(&self, now_s: f64) -> bool {
-        self.serial_switch_on && !self.rc_link_lost && self.last_ctrl.is_some_and(|(_, t)| now_s - t <= self.cfg.command_timeout_s)
+        self.serial_switch_on
+            && !self.rc_link_lost
+            && self.last_ctrl.is_some_and(|(_, t)| now_s - t <= self.cfg.command_timeout_s)
     }
 
     /// Feeds bytes from the host; returns the bytes the autopilot sends back.
@@ -475,7 +477,7 @@ mod tests {
         core.rc_link_lost = true;
         assert_eq!(status(&mut core, 0.02), (0xA3, true), "height mode, emergency, serial not active");
         core.rc_channel_inverted = true;
-        assert_eq!(status(&mut core, 0.03).1, false);
+        assert!(!status(&mut core, 0.03).1, "the channel reads the other way");
     }
 
     #[test]

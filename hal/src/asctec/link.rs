@@ -194,7 +194,6 @@ impl MotorGesture {
             (MotorGesture::Directional, false) | (MotorGesture::ToggleRight, _) => 2047,
         }
     }
-
 }
 
 /// A motor gesture in progress: which motor state it wants, which attempt it is on and
