@@ -553,6 +553,25 @@ mod tests {
     }
 
     #[test]
+    fn autopilot_checksum_errors_are_counted_and_reported_at_most_every_five_seconds() {
+        let mut l = ControlLoop::new(StackConfig::default(), LoopConfig::of(&crate::config::Config::default()));
+        let mut texts = Vec::new();
+        for i in 0..2500u32 {
+            let mut inp = input(i as f64 * 0.004);
+            inp.telemetry.flight_mode = Some(0x61);
+            inp.telemetry.chksum_error = Some((i / 100) as u8); // one more every 0.4 s
+            texts.extend(l.step(inp).to_gcs.into_iter().filter_map(|m| match m {
+                FromControl::Text { text, .. } if text.contains("bad checksum") => Some(text),
+                _ => None,
+            }));
+        }
+        assert_eq!(
+            texts,
+            ["autopilot: 1 commands with a bad checksum so far", "autopilot: 14 commands with a bad checksum so far"]
+        );
+    }
+
+    #[test]
     fn stale_attitude_is_not_used() {
         let mut l = ControlLoop::new(StackConfig::default(), LoopConfig::of(&crate::config::Config::default()));
         let out = l.step(input(1.0));

@@ -128,7 +128,12 @@ fn safety_and_pan_tilt_limits_set_in_flight_take_effect() {
     stack.pan_tilt.pan_limit_deg = 3.0;
     let request = ToControl::Tunables { stack: Box::new(stack), param: "none", value: 0.0, note: "limits".into() };
     cfg.mission.auto_approach_s = -1.0;
-    let r = run_flight(&s, &cfg, 3, FlightOptions { record: true, max_time_s: 12.0, requests: vec![(t, request)] });
+    let r = run_flight(
+        &s,
+        &cfg,
+        3,
+        FlightOptions { record: true, max_time_s: 12.0, requests: vec![(t, request)], ..Default::default() },
+    );
     let after: Vec<_> = r.log.iter().filter(|row| row.t_s > t + 0.5).collect();
     assert!(!after.is_empty());
     // 2° of tilt is 80 stick units.

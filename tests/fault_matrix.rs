@@ -214,3 +214,37 @@ fn a_firmware_that_ignores_the_gesture_leaves_the_motors_off_and_says_so() {
     let t = r.transitions.iter().find(|t| t.to == State::Idle).expect("back to idle");
     assert!(t.reason.contains("motors did not start"), "{:#?}", reasons(&r));
 }
+
+#[test]
+fn a_takeoff_command_is_accepted_whenever_the_pattern_is_in_view() {
+    use irland::groundstation::ToControl;
+    use irland::mission::Command;
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
+    let mut refused = Vec::new();
+    let flights = 100;
+    for i in 0..flights {
+        // Noisy frames with reflections and dropouts, a parked (static) start or a moving one.
+        let s = scenario(irland::sim::scenario::BUILT_IN[i % 4], |s| {
+            s.camera.pixel_noise_px = 0.5;
+            s.camera.spurious_blob_rate = 0.05;
+            s.camera.blob_dropout_rate = 0.01;
+        });
+        let at = rng.random_range(0.3..3.0);
+        let takeoff = ToControl::Command { id: i as u64, command: Command::Takeoff };
+        let opts = FlightOptions {
+            max_time_s: 6.0,
+            requests: vec![(at, takeoff)],
+            commanded_takeoff: true,
+            ..Default::default()
+        };
+        let r = run_flight(&s, &Config::default(), i as u64, opts);
+        refused.extend(r.refusals.iter().copied());
+        assert!(
+            r.transitions.first().is_some_and(|t| t.to == State::Start && t.at_s - at < 0.01),
+            "{:#?}",
+            reasons(&r)
+        );
+    }
+    assert!(refused.is_empty(), "{} of {flights} refused: {refused:?}", refused.len());
+}

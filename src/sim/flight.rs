@@ -30,11 +30,13 @@ pub struct FlightOptions {
     /// Ground-station requests handed to the loop at the first step at or after their
     /// time, as the daemon's link would hand them over.
     pub requests: Vec<(f64, ToControl)>,
+    /// The take-off waits for a command (in `requests`) instead of starting by itself.
+    pub commanded_takeoff: bool,
 }
 
 impl Default for FlightOptions {
     fn default() -> Self {
-        FlightOptions { max_time_s: 120.0, record: false, requests: Vec::new() }
+        FlightOptions { max_time_s: 120.0, record: false, requests: Vec::new(), commanded_takeoff: false }
     }
 }
 
@@ -80,6 +82,8 @@ pub struct FlightResult {
     pub safety: SafetyAudit,
     /// Times the daemon was started again in flight (`faults.restart_at_s`).
     pub restarts: u32,
+    /// Ground-station commands the loop refused: when, and why.
+    pub refusals: Vec<(f64, &'static str)>,
 }
 
 /// The no-drop rule judged from the world's side (`docs/safety.md`): the motors stop and
@@ -183,10 +187,11 @@ impl LinkModel {
 }
 
 /// Flies one mission and judges it. The stack and the devices are set up from `cfg`
-/// as the daemon would set them up; the take-off starts automatically.
+/// as the daemon would set them up; the take-off starts automatically unless
+/// `opts.commanded_takeoff`.
 pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOptions) -> FlightResult {
     let mut cfg = cfg.clone();
-    cfg.mission.auto_takeoff = true;
+    cfg.mission.auto_takeoff = !opts.commanded_takeoff;
     // The simulated servos are read through the world's potentiometers, never a real ADC.
     if cfg.servos.feedback == crate::config::FeedbackBackend::Ads1115 {
         cfg.servos.feedback = crate::config::FeedbackBackend::Sim;
@@ -222,6 +227,7 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
         final_command: None,
         safety: SafetyAudit::default(),
         restarts: 0,
+        refusals: Vec::new(),
     };
     let poll_every = (1.0 / cfg.camera.rate_hz / PHYSICS_DT_S).round().max(1.0) as u64;
     let cmd_every = (1.0 / link.command_rate_hz / PHYSICS_DT_S).round() as u64;
@@ -294,6 +300,11 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
                 servo_errors: 0,
                 requests,
             });
+            for m in &out.to_gcs {
+                if let crate::groundstation::FromControl::CommandResult { refusal: Some(r), .. } = m {
+                    result.refusals.push((now, r.reason));
+                }
+            }
             let frame = out.frame;
             let out = out.stack;
             let frame_sample = match camera {
