@@ -403,3 +403,55 @@ async fn reconnect(port: u16, key: Option<&SigningKey>) -> GcsClient {
     c.wait_vehicle(Duration::from_secs(5)).await.unwrap();
     c
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_signed_takeoff_recorded_before_a_restart_is_refused_after_it() {
+    let _guard = REAL_TIME.lock().await;
+    let dir = tempfile::tempdir().unwrap();
+    let key = SigningKey::from_passphrase("irland replay bench");
+    let key_file = dir.path().join("mavlink.key");
+    std::fs::write(&key_file, key_hex("irland replay bench")).unwrap();
+    let streams = dir.path().join("signing-streams");
+    let extra = [
+        format!("groundstation.key_file=\"{}\"", key_file.display()),
+        format!("groundstation.signing_state_file=\"{}\"", streams.display()),
+    ];
+    // The operator's take-off, as a radio eavesdropper records it.
+    let takeoff_frame = Encoder::new(255, 190, Some(key.signer(4))).encode(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        target_system: 1,
+        target_component: 191,
+        command: MavCmd::MAV_CMD_NAV_TAKEOFF,
+        ..COMMAND_LONG_DATA::default()
+    }));
+    let radio = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    for run in 0..2 {
+        let (mut c, port) = listening_client(Some(&key)).await;
+        let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let daemon = tokio::spawn(daemon::run(sim_config(port, &extra), async move {
+            let _ = stop_rx.await;
+        }));
+        wait_ready(&mut c).await;
+        let vehicle = c.peer_addr().expect("the vehicle has spoken");
+        let before = sys_status(&mut c).await.errors_count1;
+        radio.send_to(takeoff_frame.raw_bytes(), vehicle).unwrap();
+        if run == 0 {
+            wait_state(&mut c, State::Start, 5).await;
+            assert!(streams.exists(), "the stream's timestamp was saved before the command was obeyed");
+        } else {
+            // The same bytes to the restarted daemon: a replay, not a take-off.
+            let mut after = before;
+            for _ in 0..10 {
+                after = sys_status(&mut c).await.errors_count1;
+                if after > before {
+                    break;
+                }
+            }
+            assert_eq!(after, before + 1, "refused and counted");
+            tokio::time::sleep(Duration::from_millis(500)).await;
+            let hb = c.wait_vehicle(Duration::from_secs(2)).await.unwrap();
+            assert_eq!(state_of_custom_mode(hb.custom_mode), Some(State::Idle), "still on the deck");
+        }
+        let _ = stop_tx.send(());
+        daemon.await.unwrap().unwrap();
+    }
+}

@@ -54,6 +54,10 @@ pub struct GroundstationConfig {
     pub key_file: Option<PathBuf>,
     /// Signing link id of our outbound stream.
     pub signing_link_id: u8,
+    /// Each inbound signing stream's last timestamp persists here, so that a signed frame
+    /// recorded before a restart is still a replay after it (under the state directory
+    /// on a deployed UAV); empty: replay protection lasts until the daemon stops.
+    pub signing_state_file: Option<PathBuf>,
     /// Parameter changes persist here and are applied at start (under the state directory
     /// on a deployed UAV); empty: changes last until the daemon stops.
     pub param_file: Option<PathBuf>,
@@ -74,6 +78,7 @@ impl Default for GroundstationConfig {
             telemetry_hz: 10.0,
             inbound_max_hz: 200.0,
             key_file: None,
+            signing_state_file: None,
             signing_link_id: 0,
             param_file: None,
             loss_timeout_s: 5.0,
@@ -119,6 +124,8 @@ pub enum GcsError {
     Open { address: String, source: std::io::Error },
     #[error(transparent)]
     Key(#[from] signing::KeyError),
+    #[error("groundstation.signing_state_file {path}: {message}")]
+    SigningState { path: String, message: String },
 }
 
 /// Serialises outbound messages as MAVLink 2, signed when a key is set.
@@ -193,18 +200,34 @@ impl LinkHandle {
 pub async fn start(cfg: &GroundstationConfig, tunables: Tunables, origin: Instant) -> Result<LinkHandle, GcsError> {
     let address: Address = cfg.connect.parse().map_err(GcsError::Address)?;
     let key = cfg.key_file.as_deref().map(SigningKey::load).transpose()?;
+    let streams = match (&key, &cfg.signing_state_file) {
+        (Some(_), Some(path)) => signing::load_streams(path)?,
+        (Some(_), None) => {
+            tracing::warn!("groundstation.signing_state_file not set: replay protection does not survive a restart");
+            signing::StreamTimes::new()
+        }
+        _ => signing::StreamTimes::new(),
+    };
     let transport =
         Transport::open(&address).await.map_err(|source| GcsError::Open { address: cfg.connect.clone(), source })?;
     let local_addr = transport.local_addr();
     let encoder = Encoder::new(cfg.system_id, cfg.component_id, key.as_ref().map(|k| k.signer(cfg.signing_link_id)));
-    let core = VehicleLink::new(cfg.clone(), tunables, key.map(Verifier::new));
+    let core = VehicleLink::new(cfg.clone(), tunables, key.map(|k| Verifier::with_streams(k, streams)));
     let (ctl_tx, ctl_rx) = mpsc::channel(16);
     let (from_tx, from_rx) = mpsc::channel(64);
     let (snap_tx, snap_rx) = watch::channel(None);
     let (stop_tx, stop_rx) = oneshot::channel();
     tracing::info!(connect = %cfg.connect, signed = cfg.key_file.is_some(), "ground-station link up");
-    let task =
-        LinkTask { transport, address, core, encoder, origin, to_control: ctl_tx, param_file: cfg.param_file.clone() };
+    let task = LinkTask {
+        transport,
+        address,
+        core,
+        encoder,
+        origin,
+        to_control: ctl_tx,
+        param_file: cfg.param_file.clone(),
+        signing_state_file: cfg.signing_state_file.clone(),
+    };
     let join = tokio::spawn(task.serve(from_rx, snap_rx, stop_rx));
     Ok(LinkHandle {
         to_control: ctl_rx,
@@ -224,6 +247,7 @@ struct LinkTask {
     origin: Instant,
     to_control: mpsc::Sender<ToControl>,
     param_file: Option<PathBuf>,
+    signing_state_file: Option<PathBuf>,
 }
 
 impl LinkTask {
@@ -278,8 +302,20 @@ impl LinkTask {
         }
     }
 
-    /// Hands requests to the control loop, persists parameters, sends messages.
+    /// Persists the signing streams, hands requests to the control loop, persists
+    /// parameters, sends messages. A signed command is handed on only after its stream's
+    /// timestamp is on disk: played back after a crash, it is still a replay.
     async fn deliver(&mut self, mut out: Outbox) {
+        if let (true, Some(path)) = (out.persist_streams, self.signing_state_file.clone()) {
+            if let Some(streams) = self.core.signing_streams() {
+                let saved = tokio::task::spawn_blocking(move || signing::save_streams(&path, &streams).map_err(|e| (path, e))).await;
+                if let Ok(Err((path, e))) = saved {
+                    tracing::error!(path = %path.display(), error = %e, "cannot persist the signing streams");
+                    let text = format!("signing state not saved: {e}");
+                    self.core.text(MavSeverity::MAV_SEVERITY_ERROR, &text, &mut out);
+                }
+            }
+        }
         for r in std::mem::take(&mut out.to_control) {
             if let Err(mpsc::error::TrySendError::Full(ToControl::Command { id, command })) =
                 self.to_control.try_send(r)

@@ -98,19 +98,74 @@ pub enum Verdict {
     Replay,
 }
 
+/// Last accepted timestamp per signing stream (link id, system, component).
+pub type StreamTimes = HashMap<(u8, u32, u8), u64>;
+
+/// Reads the streams saved by [`save_streams`]; a missing file is no streams.
+pub fn load_streams(path: &Path) -> Result<StreamTimes, super::GcsError> {
+    let bad = |message: String| super::GcsError::SigningState { path: path.display().to_string(), message };
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(StreamTimes::new()),
+        Err(e) => return Err(bad(e.to_string())),
+    };
+    let mut streams = StreamTimes::new();
+    for (n, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty() && !l.starts_with('#')) {
+        let f: Vec<u64> = line.split_whitespace().map_while(|w| w.parse().ok()).collect();
+        match f.as_slice() {
+            &[link, sys, comp, ts] if link <= 255 && sys <= 255 && comp <= 255 => {
+                streams.insert((link as u8, sys as u32, comp as u8), ts);
+            }
+            _ => return Err(bad(format!("line {}: want LINK SYSTEM COMPONENT TIMESTAMP, got {line:?}", n + 1))),
+        }
+    }
+    Ok(streams)
+}
+
+/// Writes the streams atomically (a temporary file renamed over the old one).
+pub fn save_streams(path: &Path, streams: &StreamTimes) -> std::io::Result<()> {
+    let mut lines: Vec<_> = streams.iter().collect();
+    lines.sort();
+    let mut text = String::from("# irland: last MAVLink signing timestamp per stream (link system component timestamp)\n");
+    for ((link, sys, comp), ts) in lines {
+        text.push_str(&format!("{link} {sys} {comp} {ts}\n"));
+    }
+    let tmp = path.with_extension("tmp");
+    {
+        use std::io::Write;
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(text.as_bytes())?;
+        f.sync_all()?;
+    }
+    std::fs::rename(&tmp, path)
+}
+
 /// Checks inbound signatures and keeps each stream's last timestamp, as the MAVLink
-/// signing specification describes.
+/// signing specification describes — across restarts when the streams are persisted.
 #[derive(Debug)]
 pub struct Verifier {
     key: SigningKey,
-    /// Last accepted timestamp per (link id, system, component).
-    streams: HashMap<(u8, u32, u8), u64>,
+    streams: StreamTimes,
     latest: u64,
+    changed: bool,
 }
 
 impl Verifier {
     pub fn new(key: SigningKey) -> Self {
-        Verifier { key, streams: HashMap::new(), latest: 0 }
+        Verifier::with_streams(key, StreamTimes::new())
+    }
+
+    /// A verifier that remembers the streams of an earlier run: their frames must be newer
+    /// than what that run accepted, and a new stream newer than a minute before the
+    /// newest of them.
+    pub fn with_streams(key: SigningKey, streams: StreamTimes) -> Self {
+        let latest = streams.values().copied().max().unwrap_or(0);
+        Verifier { key, streams, latest, changed: false }
+    }
+
+    /// The streams, once something changed since the last call.
+    pub fn take_changed(&mut self) -> Option<StreamTimes> {
+        std::mem::take(&mut self.changed).then(|| self.streams.clone())
     }
 
     /// Judges `frame` at our clock `now_ts` ([`signing_timestamp`]).
@@ -136,6 +191,7 @@ impl Verifier {
         }
         self.streams.insert(stream, ts);
         self.latest = self.latest.max(ts);
+        self.changed = true;
         Verdict::Valid
     }
 }
@@ -182,6 +238,31 @@ mod tests {
         // A new stream (link 2) a minute and a bit behind our clock is a replay too.
         assert_eq!(v.check(&signed_frame(&key, 2, now - NEW_STREAM_WINDOW - 10), now), Verdict::Replay);
         assert_eq!(v.check(&signed_frame(&key, 2, now - 10), now), Verdict::Valid);
+    }
+
+    #[test]
+    fn persisted_streams_keep_a_recorded_frame_a_replay_after_a_restart() {
+        let key = SigningKey::from_passphrase("irland bench");
+        let now = 1_000_000_000;
+        let mut v = Verifier::new(key.clone());
+        let recorded = signed_frame(&key, 1, now);
+        assert_eq!(v.check(&recorded, now), Verdict::Valid);
+        assert_eq!(v.check(&signed_frame(&key, 1, now + 100), now + 100), Verdict::Valid);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("signing-streams");
+        save_streams(&path, &v.take_changed().unwrap()).unwrap();
+        assert!(v.take_changed().is_none(), "nothing new");
+        // Without the file, the restarted vehicle obeys the recording (inside the minute).
+        assert_eq!(Verifier::new(key.clone()).check(&recorded, now + 200), Verdict::Valid);
+        let mut restarted = Verifier::with_streams(key.clone(), load_streams(&path).unwrap());
+        assert_eq!(restarted.check(&recorded, now + 200), Verdict::Replay);
+        // Another stream recorded long before the last run's newest frame is one too.
+        assert_eq!(restarted.check(&signed_frame(&key, 2, now - NEW_STREAM_WINDOW), now + 200), Verdict::Replay);
+        assert_eq!(restarted.check(&signed_frame(&key, 1, now + 300), now + 300), Verdict::Valid);
+        std::fs::write(&path, "1 255 190\n").unwrap();
+        let e = load_streams(&path).unwrap_err().to_string();
+        assert!(e.contains("line 1"), "{e}");
+        assert!(load_streams(&dir.path().join("none")).unwrap().is_empty());
     }
 
     #[test]

@@ -61,7 +61,13 @@ pub struct Outbox {
     pub to_control: Vec<ToControl>,
     /// The parameter table changed: persist it.
     pub params_changed: bool,
+    /// The signing streams changed and are due to be saved (at once for a signed command
+    /// or parameter change, else at most every few seconds).
+    pub persist_streams: bool,
 }
+
+/// Signing streams that only heartbeats moved are saved at most this often.
+const STREAMS_SAVE_PERIOD_S: f64 = 5.0;
 
 /// Counters beyond [`LinkCounters`], for the log and `irland gcs status`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -110,6 +116,8 @@ pub struct VehicleLink {
     health: Option<[bool; 3]>,
     last_refusal_text_s: f64,
     last_param_list_s: f64,
+    /// When the signing streams were last handed out to be saved.
+    last_streams_save_s: f64,
     /// Reused between receives.
     frames: Vec<RawFrame>,
 }
@@ -135,8 +143,14 @@ impl VehicleLink {
             health: None,
             last_refusal_text_s: f64::NEG_INFINITY,
             last_param_list_s: f64::NEG_INFINITY,
+            last_streams_save_s: f64::NEG_INFINITY,
             frames: Vec::new(),
         }
+    }
+
+    /// The signing streams to save, when [`Outbox::persist_streams`] asked for it.
+    pub fn signing_streams(&mut self) -> Option<super::signing::StreamTimes> {
+        self.verifier.as_mut().and_then(|v| v.take_changed())
     }
 
     pub fn counters(&self) -> Counters {
@@ -243,6 +257,12 @@ impl VehicleLink {
                 self.refuse_unauthenticated(&msg, frame.sender(), why, now_s, out);
             }
             return;
+        }
+        if verdict == Verdict::Valid && self.verifier.is_some() && frame.signed() {
+            if protected || now_s - self.last_streams_save_s >= STREAMS_SAVE_PERIOD_S {
+                self.last_streams_save_s = now_s;
+                out.persist_streams = true;
+            }
         }
         let sender = frame.sender();
         match msg {
