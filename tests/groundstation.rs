@@ -417,12 +417,13 @@ async fn a_signed_takeoff_recorded_before_a_restart_is_refused_after_it() {
         format!("groundstation.signing_state_file=\"{}\"", streams.display()),
     ];
     // The operator's take-off, as a radio eavesdropper records it.
-    let takeoff_frame = Encoder::new(255, 190, Some(key.signer(4))).encode(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-        target_system: 1,
-        target_component: 191,
-        command: MavCmd::MAV_CMD_NAV_TAKEOFF,
-        ..COMMAND_LONG_DATA::default()
-    }));
+    let takeoff_frame =
+        Encoder::new(255, 190, Some(key.signer(4))).encode(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            target_system: 1,
+            target_component: 191,
+            command: MavCmd::MAV_CMD_NAV_TAKEOFF,
+            ..COMMAND_LONG_DATA::default()
+        }));
     let radio = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     for run in 0..2 {
         let (mut c, port) = listening_client(Some(&key)).await;

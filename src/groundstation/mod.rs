@@ -8,6 +8,7 @@
 
 pub mod client;
 pub mod framing;
+pub mod modes;
 pub mod params;
 pub mod signing;
 pub mod telemetry;
@@ -308,7 +309,9 @@ impl LinkTask {
     async fn deliver(&mut self, mut out: Outbox) {
         if let (true, Some(path)) = (out.persist_streams, self.signing_state_file.clone()) {
             if let Some(streams) = self.core.signing_streams() {
-                let saved = tokio::task::spawn_blocking(move || signing::save_streams(&path, &streams).map_err(|e| (path, e))).await;
+                let saved =
+                    tokio::task::spawn_blocking(move || signing::save_streams(&path, &streams).map_err(|e| (path, e)))
+                        .await;
                 if let Ok(Err((path, e))) = saved {
                     tracing::error!(path = %path.display(), error = %e, "cannot persist the signing streams");
                     let text = format!("signing state not saved: {e}");

@@ -76,6 +76,9 @@ fn bool_code(b: bool) -> f64 {
 
 /// The table, in the order `PARAM_REQUEST_LIST` sends it.
 pub static PARAMS: &[Param] = &[
+    // The take-off's checks (pattern in view, serial switch, autopilot ready, battery) are
+    // always on: 1 ("all") as ArduPilot spells it, and nothing else can be set.
+    Param { name: "ARMING_CHECK", min: 1.0, max: 1.0, integer: true, get: |_| 1.0, set: |_, _| {} },
     real!("PID_XY_P", 0.0, 30.0, |t| t.stack.control.xy.kp),
     real!("PID_XY_I", 0.0, 10.0, |t| t.stack.control.xy.ki),
     real!("PID_XY_D", 0.0, 20.0, |t| t.stack.control.xy.kd),
@@ -104,7 +107,7 @@ pub static PARAMS: &[Param] = &[
         set: |t, v| t.stack.control.feed_forward = v != 0.0,
     },
     real!("CTL_LATENCY", 0.0, 0.2, |t| t.stack.control.latency_s),
-    real!("CTL_TKOFF_BOOST", 0.0, 600.0, |t| t.stack.control.takeoff_boost),
+    real!("CTL_TKOFF_BOOST", -300.0, 600.0, |t| t.stack.control.takeoff_boost),
     real!("MIS_TRACK_X", 0.3, 2.5, |t| t.stack.mission.tracking_x_m),
     real!("MIS_LAND_X", 0.2, 1.5, |t| t.stack.mission.landing_x_m),
     real!("MIS_TKOFF_ALT", 0.1, 1.0, |t| t.stack.mission.takeoff_height_m),

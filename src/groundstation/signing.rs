@@ -126,7 +126,8 @@ pub fn load_streams(path: &Path) -> Result<StreamTimes, super::GcsError> {
 pub fn save_streams(path: &Path, streams: &StreamTimes) -> std::io::Result<()> {
     let mut lines: Vec<_> = streams.iter().collect();
     lines.sort();
-    let mut text = String::from("# irland: last MAVLink signing timestamp per stream (link system component timestamp)\n");
+    let mut text =
+        String::from("# irland: last MAVLink signing timestamp per stream (link system component timestamp)\n");
     for ((link, sys, comp), ts) in lines {
         text.push_str(&format!("{link} {sys} {comp} {ts}\n"));
     }

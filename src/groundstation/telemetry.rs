@@ -57,19 +57,23 @@ impl Default for Snapshot {
     }
 }
 
-/// `HEARTBEAT.custom_mode`: the mission state's number.
+/// Mode numbers start here, above every ArduPilot vehicle's table (docs/groundstation.md).
+pub const CUSTOM_MODE_BASE: u32 = 100;
+
+/// `HEARTBEAT.custom_mode`: 100 + the mission state's number.
 pub fn custom_mode(state: State) -> u32 {
-    match state {
-        State::Idle => 0,
-        State::Start => 1,
-        State::Departure => 2,
-        State::Tracking => 3,
-        State::Approach => 4,
-        State::Landing => 5,
-        State::Landed => 6,
-        State::Lost => 7,
-        State::Manual => 8,
-    }
+    CUSTOM_MODE_BASE
+        + match state {
+            State::Idle => 0,
+            State::Start => 1,
+            State::Departure => 2,
+            State::Tracking => 3,
+            State::Approach => 4,
+            State::Landing => 5,
+            State::Landed => 6,
+            State::Lost => 7,
+            State::Manual => 8,
+        }
 }
 
 /// The inverse of [`custom_mode`], for clients.
@@ -178,6 +182,10 @@ pub fn sys_status(s: &Snapshot, counters: &LinkCounters) -> MavMessage {
         errors_comm: clip(counters.malformed),
         errors_count1: clip(counters.signature_rejected),
         errors_count2: clip(counters.rate_limited),
+        // Nothing beyond the classic bits exists here: no parachute, no geofence.
+        onboard_control_sensors_present_extended: MavSysStatusSensorExtended::empty(),
+        onboard_control_sensors_enabled_extended: MavSysStatusSensorExtended::empty(),
+        onboard_control_sensors_health_extended: MavSysStatusSensorExtended::empty(),
         ..Default::default()
     })
 }
@@ -188,8 +196,8 @@ fn time_boot_ms(s: &Snapshot) -> u32 {
 
 pub fn attitude(s: &Snapshot) -> Option<MavMessage> {
     let (roll, pitch) = s.attitude_rad?;
-    // NED yaw is clockwise from north; the IMU heading is counter-clockwise.
-    let yaw = -s.heading_rad.unwrap_or(0.0);
+    // NED yaw is clockwise from north; the IMU heading is counter-clockwise (0…2π).
+    let yaw = crate::estimate::geometry::wrap_angle(-s.heading_rad.unwrap_or(0.0));
     Some(MavMessage::ATTITUDE(ATTITUDE_DATA {
         time_boot_ms: time_boot_ms(s),
         roll: roll as f32,
@@ -278,10 +286,11 @@ mod tests {
 
     #[test]
     fn custom_mode_round_trips_every_state() {
-        for m in 0..9 {
+        for m in 100..109 {
             assert_eq!(state_of_custom_mode(m).map(custom_mode), Some(m));
         }
-        assert_eq!(state_of_custom_mode(9), None);
+        assert_eq!(state_of_custom_mode(109), None);
+        assert_eq!(state_of_custom_mode(3), None, "ArduCopter's numbers are not irland's");
     }
 
     #[test]

@@ -14,8 +14,12 @@ use super::GroundstationConfig;
 use crate::mission::{Command, Refusal};
 use crate::stack::StackConfig;
 
-/// `AUTOPILOT_VERSION`'s message id, as `MAV_CMD_REQUEST_MESSAGE` names it.
-const AUTOPILOT_VERSION_ID: f32 = 148.0;
+/// Message ids as `MAV_CMD_REQUEST_MESSAGE` names them.
+const AUTOPILOT_VERSION_ID: u32 = 148;
+const AVAILABLE_MODES_ID: u32 = 435;
+const CURRENT_MODE_ID: u32 = 436;
+/// A take-off altitude this close to `mission.takeoff_height_m` is the configured one.
+const TAKEOFF_ALTITUDE_TOLERANCE_M: f64 = 0.02;
 /// ArduPilot's magic number in `COMMAND_LONG.param2` that forces a disarm in flight.
 pub const FORCE_DISARM: f32 = 21196.0;
 /// A command the control loop has not answered in this time is reported as rejected.
@@ -80,6 +84,9 @@ pub struct Counters {
     pub commands_refused: u64,
     pub params_set: u64,
     pub params_refused: u64,
+    /// `SETUP_SIGNING` received over the link (always refused: the key would travel in
+    /// clear).
+    pub setup_signing_refused: u64,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -230,6 +237,13 @@ impl VehicleLink {
             self.counters.link.malformed += 1;
             return;
         };
+        if let MavMessage::SETUP_SIGNING(_) = msg {
+            self.counters.setup_signing_refused += 1;
+            self.counters.link.signature_rejected += 1;
+            let text = "SETUP_SIGNING refused: the key is set in the key file, never over the link";
+            self.text(MavSeverity::MAV_SEVERITY_WARNING, text, out);
+            return;
+        }
         let protected = changes_something(&msg);
         let verdict = match self.verifier.as_mut() {
             Some(v) => v.check(frame, signing_now),
@@ -290,19 +304,42 @@ impl VehicleLink {
                 self.param_set(p.param_id.to_str().unwrap_or_default(), p.param_value as f64, out);
             }
             MavMessage::COMMAND_LONG(c) if self.for_us(c.target_system, c.target_component) => {
-                self.command(&c, sender, now_s, snap, out);
+                let params = [c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7];
+                self.command(c.command, params, sender, now_s, snap, out);
             }
             MavMessage::COMMAND_INT(c) if self.for_us(c.target_system, c.target_component) => {
-                out.messages.push(ack(c.command, MavResult::MAV_RESULT_COMMAND_LONG_ONLY, sender));
+                // The same command in its other shape: x and y are integers there.
+                let params = [c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z];
+                self.command(c.command, params, sender, now_s, snap, out);
+            }
+            MavMessage::FILE_TRANSFER_PROTOCOL(f)
+                if f.target_network == 0 && (f.target_system == 0 || f.target_system == self.cfg.system_id) =>
+            {
+                out.messages.push(ftp_nak(&f, sender));
             }
             _ => {}
         }
     }
 
+    /// A mode request: the command it means, or a refusal with the reason.
+    fn select_mode(&mut self, wanted: Result<Command, String>, sender: (u8, u8), now_s: f64, out: &mut Outbox) {
+        match wanted {
+            Ok(command) => self.request(command, MavCmd::MAV_CMD_DO_SET_MODE, Some(sender), now_s, out),
+            Err(why) => {
+                self.counters.commands_refused += 1;
+                out.messages.push(ack(MavCmd::MAV_CMD_DO_SET_MODE, MavResult::MAV_RESULT_DENIED, sender));
+                self.text(MavSeverity::MAV_SEVERITY_WARNING, &format!("mode refused: {why}"), out);
+            }
+        }
+    }
+
     fn refuse_unauthenticated(&mut self, msg: &MavMessage, sender: (u8, u8), why: &str, now_s: f64, out: &mut Outbox) {
         match msg {
-            MavMessage::COMMAND_LONG(c) if self.for_us(c.target_system, c.target_component) => {
-                out.messages.push(ack(c.command, MavResult::MAV_RESULT_DENIED, sender));
+            MavMessage::COMMAND_LONG(COMMAND_LONG_DATA { command, target_system, target_component, .. })
+            | MavMessage::COMMAND_INT(COMMAND_INT_DATA { command, target_system, target_component, .. })
+                if self.for_us(*target_system, *target_component) =>
+            {
+                out.messages.push(ack(*command, MavResult::MAV_RESULT_DENIED, sender));
             }
             MavMessage::PARAM_SET(p) if self.for_us(p.target_system, p.target_component) => {
                 if let Some(i) = super::params::index_of(p.param_id.to_str().unwrap_or_default()) {
@@ -319,6 +356,10 @@ impl VehicleLink {
     }
 
     fn heard_gcs(&mut self, now_s: f64, out: &mut Outbox) {
+        if self.gcs_heard_s.is_none() {
+            // A new ground station learns irland's modes without asking.
+            out.messages.extend((1..=super::modes::MODES.len()).filter_map(super::modes::available_mode));
+        }
         if let Some(since) = self.gcs_lost_since_s.take() {
             let text = format!("ground station back after {:.1} s", now_s - since);
             self.text(MavSeverity::MAV_SEVERITY_NOTICE, &text, out);
@@ -355,22 +396,34 @@ impl VehicleLink {
         }
     }
 
-    fn command(&mut self, c: &COMMAND_LONG_DATA, sender: (u8, u8), now_s: f64, snap: &Snapshot, out: &mut Outbox) {
+    /// A `COMMAND_LONG` or `COMMAND_INT` (its parameters in `COMMAND_LONG` order).
+    fn command(&mut self, cmd: MavCmd, p: [f32; 7], sender: (u8, u8), now_s: f64, snap: &Snapshot, out: &mut Outbox) {
         let deny = |result, text: &str, link: &mut Self, out: &mut Outbox| {
             link.counters.commands_refused += 1;
-            out.messages.push(ack(c.command, result, sender));
+            out.messages.push(ack(cmd, result, sender));
             link.text(MavSeverity::MAV_SEVERITY_WARNING, text, out);
         };
-        let command = match c.command {
-            MavCmd::MAV_CMD_NAV_TAKEOFF => Command::Takeoff,
+        let command = match cmd {
+            MavCmd::MAV_CMD_NAV_TAKEOFF => {
+                // param7: the altitude. irland climbs to its configured take-off height.
+                let want = self.tunables.stack.mission.takeoff_height_m;
+                if p[6].is_finite() && p[6] != 0.0 && (p[6] as f64 - want).abs() > TAKEOFF_ALTITUDE_TOLERANCE_M {
+                    let text = format!(
+                        "take-off climbs {want:.2} m (MIS_TKOFF_ALT); {:.2} m refused",
+                        p[6]
+                    );
+                    return deny(MavResult::MAV_RESULT_DENIED, &text, self, out);
+                }
+                Command::Takeoff
+            }
             MavCmd::MAV_CMD_NAV_LAND => Command::Approach,
             MavCmd::MAV_CMD_DO_GO_AROUND => Command::Abort,
-            MavCmd::MAV_CMD_DO_PAUSE_CONTINUE if c.param1 == 0.0 => Command::Hold,
+            MavCmd::MAV_CMD_DO_PAUSE_CONTINUE if p[0] == 0.0 => Command::Hold,
             MavCmd::MAV_CMD_DO_PAUSE_CONTINUE => {
                 return deny(MavResult::MAV_RESULT_UNSUPPORTED, "continue: send MAV_CMD_NAV_LAND to land", self, out)
             }
-            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if c.param1 == 0.0 => {
-                if snap.state.airborne() && c.param2 != FORCE_DISARM {
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if p[0] == 0.0 => {
+                if snap.state.airborne() && p[1] != FORCE_DISARM {
                     return deny(
                         MavResult::MAV_RESULT_DENIED,
                         "disarm in flight needs force (param2 = 21196)",
@@ -383,18 +436,46 @@ impl VehicleLink {
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
                 return deny(MavResult::MAV_RESULT_DENIED, "arming is part of take-off: MAV_CMD_NAV_TAKEOFF", self, out)
             }
-            // What QGroundControl asks first, to learn what the vehicle speaks.
-            MavCmd::MAV_CMD_REQUEST_MESSAGE if c.param1 == AUTOPILOT_VERSION_ID => {
-                out.messages.push(ack(c.command, MavResult::MAV_RESULT_ACCEPTED, sender));
-                out.messages.push(telemetry::autopilot_version());
-                return;
+            MavCmd::MAV_CMD_DO_SET_MODE => {
+                return self.select_mode(super::modes::command_for_custom_mode(p[1] as u32), sender, now_s, out)
             }
+            MavCmd::MAV_CMD_DO_SET_STANDARD_MODE => {
+                return self.select_mode(super::modes::command_for_standard_mode(p[0] as u32), sender, now_s, out)
+            }
+            MavCmd::MAV_CMD_REQUEST_MESSAGE => return self.request_message(p, snap, sender, out),
+            // Everything else, read-only polls included (GET_HOME_POSITION: there is no
+            // home here): unsupported, quietly.
             _ => {
-                out.messages.push(ack(c.command, MavResult::MAV_RESULT_UNSUPPORTED, sender));
+                out.messages.push(ack(cmd, MavResult::MAV_RESULT_UNSUPPORTED, sender));
                 return;
             }
         };
-        self.request(command, c.command, Some(sender), now_s, out);
+        self.request(command, cmd, Some(sender), now_s, out);
+    }
+
+    /// `MAV_CMD_REQUEST_MESSAGE`: what the vehicle speaks, its modes and the current one.
+    fn request_message(&mut self, p: [f32; 7], snap: &Snapshot, sender: (u8, u8), out: &mut Outbox) {
+        let reply = ack(MavCmd::MAV_CMD_REQUEST_MESSAGE, MavResult::MAV_RESULT_ACCEPTED, sender);
+        match p[0] as u32 {
+            AUTOPILOT_VERSION_ID => out.messages.extend([reply, telemetry::autopilot_version()]),
+            AVAILABLE_MODES_ID => {
+                // param2: the mode index, 0 for all of them.
+                let index = p[1] as usize;
+                let modes: Vec<_> = if index == 0 {
+                    (1..=super::modes::MODES.len()).filter_map(super::modes::available_mode).collect()
+                } else {
+                    super::modes::available_mode(index).into_iter().collect()
+                };
+                if modes.is_empty() {
+                    out.messages.push(ack(MavCmd::MAV_CMD_REQUEST_MESSAGE, MavResult::MAV_RESULT_DENIED, sender));
+                } else {
+                    out.messages.push(reply);
+                    out.messages.extend(modes);
+                }
+            }
+            CURRENT_MODE_ID => out.messages.extend([reply, super::modes::current_mode(snap.state)]),
+            _ => out.messages.push(ack(MavCmd::MAV_CMD_REQUEST_MESSAGE, MavResult::MAV_RESULT_UNSUPPORTED, sender)),
+        }
     }
 
     fn request(
@@ -451,6 +532,8 @@ impl VehicleLink {
         if now_s >= self.next_heartbeat_s {
             self.next_heartbeat_s = next_due(self.next_heartbeat_s, now_s, 1.0 / self.cfg.heartbeat_hz);
             out.messages.push(telemetry::heartbeat(snap, published.is_none()));
+            out.messages.push(super::modes::current_mode(snap.state));
+            out.messages.push(super::modes::modes_monitor());
         }
         if now_s >= self.next_status_s {
             self.next_status_s = next_due(self.next_status_s, now_s, 1.0 / self.cfg.status_hz);
@@ -526,13 +609,58 @@ fn next_due(due_s: f64, now_s: f64, period_s: f64) -> f64 {
 }
 
 /// Messages that need a signature once a key is set: everything that can move the UAV or
-/// change it. Requests for information stay open like the telemetry.
+/// change it. Requests for information and commands irland does not implement (answered
+/// `UNSUPPORTED`, nothing executes) stay open like the telemetry.
 fn changes_something(msg: &MavMessage) -> bool {
     match msg {
-        MavMessage::COMMAND_LONG(c) => c.command != MavCmd::MAV_CMD_REQUEST_MESSAGE,
-        MavMessage::COMMAND_INT(_) | MavMessage::PARAM_SET(_) => true,
+        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA { command, .. })
+        | MavMessage::COMMAND_INT(COMMAND_INT_DATA { command, .. }) => acts(*command),
+        MavMessage::PARAM_SET(_) => true,
         _ => false,
     }
+}
+
+/// The commands that do something here.
+fn acts(command: MavCmd) -> bool {
+    use MavCmd::*;
+    matches!(
+        command,
+        MAV_CMD_NAV_TAKEOFF
+            | MAV_CMD_NAV_LAND
+            | MAV_CMD_DO_GO_AROUND
+            | MAV_CMD_DO_PAUSE_CONTINUE
+            | MAV_CMD_COMPONENT_ARM_DISARM
+            | MAV_CMD_DO_SET_MODE
+            | MAV_CMD_DO_SET_STANDARD_MODE
+    )
+}
+
+/// MAVLink FTP: irland serves no files. Every request is answered with a NAK at once
+/// (`FileNotFound` for an open, `UnknownCommand` otherwise), so that a client falls back to
+/// the parameter protocol without waiting for a time-out.
+fn ftp_nak(req: &FILE_TRANSFER_PROTOCOL_DATA, to: (u8, u8)) -> MavMessage {
+    const OP_NAK: u8 = 129;
+    const OP_OPEN_FILE_RO: u8 = 4;
+    const OP_OPEN_FILE_WO: u8 = 11;
+    const ERR_UNKNOWN_COMMAND: u8 = 7;
+    const ERR_FILE_NOT_FOUND: u8 = 10;
+    let r = &req.payload;
+    let seq = u16::from_le_bytes([r[0], r[1]]).wrapping_add(1);
+    let opcode = r[3];
+    let mut payload = [0u8; 251];
+    payload[..2].copy_from_slice(&seq.to_le_bytes());
+    payload[2] = r[2]; // session
+    payload[3] = OP_NAK;
+    payload[4] = 1; // size of the data: the error code
+    payload[5] = opcode;
+    payload[12] =
+        if matches!(opcode, OP_OPEN_FILE_RO | OP_OPEN_FILE_WO) { ERR_FILE_NOT_FOUND } else { ERR_UNKNOWN_COMMAND };
+    MavMessage::FILE_TRANSFER_PROTOCOL(FILE_TRANSFER_PROTOCOL_DATA {
+        target_network: 0,
+        target_system: to.0,
+        target_component: to.1,
+        payload,
+    })
 }
 
 fn msg_name(msg: &MavMessage) -> &'static str {
@@ -657,6 +785,126 @@ mod tests {
         assert_eq!(l.counters().commands_refused, 2);
     }
 
+    fn command_int(cmd: MavCmd, p1: f32) -> MavMessage {
+        MavMessage::COMMAND_INT(COMMAND_INT_DATA {
+            command: cmd,
+            param1: p1,
+            target_system: VEHICLE.0,
+            target_component: VEHICLE.1,
+            ..Default::default()
+        })
+    }
+
+    #[test]
+    fn command_int_is_command_long_and_unimplemented_commands_are_unsupported_signed_or_not() {
+        let key = SigningKey::from_passphrase("k");
+        let mut l = link(Some(&key));
+        let snap = Snapshot::default();
+        let now = crate::groundstation::signing::signing_timestamp(std::time::SystemTime::now());
+        // Unsigned on a keyed link: an acting COMMAND_INT is denied, as COMMAND_LONG is.
+        let mut out = Outbox::default();
+        l.on_frame(&frame(&command_int(MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0), None), 0.0, now, &snap, &mut out);
+        assert_eq!(acks(&out), [MavResult::MAV_RESULT_DENIED]);
+        assert!(sent_command(&out).is_none());
+        // Signed, it goes to the control loop.
+        let mut out = Outbox::default();
+        l.on_frame(&frame(&command_int(MavCmd::MAV_CMD_NAV_LAND, 0.0), Some(&key)), 0.1, now, &snap, &mut out);
+        assert_eq!(sent_command(&out).map(|c| c.1), Some(Command::Approach));
+        assert!(out.persist_streams, "a signed command saves its stream first");
+        // A monitoring GCS's unsigned poll: unsupported, quietly, nothing counted.
+        for (t, msg) in [
+            (5.0, command(MavCmd::MAV_CMD_GET_HOME_POSITION, 0.0, 0.0)),
+            (5.1, command_int(MavCmd::MAV_CMD_DO_REPOSITION, 0.0)),
+            (5.2, command(MavCmd::MAV_CMD_DO_SET_SERVO, 1.0, 1500.0)),
+        ] {
+            let mut out = Outbox::default();
+            l.on_frame(&frame(&msg, None), t, now, &snap, &mut out);
+            assert_eq!(acks(&out), [MavResult::MAV_RESULT_UNSUPPORTED]);
+            assert!(texts(&out).is_empty() && out.to_control.is_empty());
+        }
+        assert_eq!(l.counters().link.signature_rejected, 1, "only the unsigned take-off");
+    }
+
+    #[test]
+    fn setup_signing_ftp_modes_and_takeoff_altitude() {
+        let mut l = link(None);
+        let snap = Snapshot::default();
+        let mut out = Outbox::default();
+        let setup = MavMessage::SETUP_SIGNING(SETUP_SIGNING_DATA {
+            target_system: 1,
+            target_component: 191,
+            ..Default::default()
+        });
+        l.on_frame(&frame(&setup, None), 0.0, 0, &snap, &mut out);
+        assert!(texts(&out)[0].contains("SETUP_SIGNING refused"), "{:?}", texts(&out));
+        assert_eq!(l.counters().setup_signing_refused, 1);
+        // FTP: an open is answered NAK FileNotFound at once, with the request's sequence + 1.
+        let mut payload = [0u8; 251];
+        payload[..2].copy_from_slice(&41u16.to_le_bytes());
+        payload[3] = 4; // OpenFileRO
+        let ftp = MavMessage::FILE_TRANSFER_PROTOCOL(FILE_TRANSFER_PROTOCOL_DATA {
+            target_network: 0,
+            target_system: 1,
+            target_component: 191,
+            payload,
+        });
+        let mut out = Outbox::default();
+        l.on_frame(&frame(&ftp, None), 0.1, 0, &snap, &mut out);
+        let Some(MavMessage::FILE_TRANSFER_PROTOCOL(nak)) = out.messages.first() else { panic!("{:?}", out.messages) };
+        assert_eq!(
+            (u16::from_le_bytes([nak.payload[0], nak.payload[1]]), nak.payload[3], nak.payload[5], nak.payload[12]),
+            (42, 129, 4, 10)
+        );
+        // Modes: all of them on request; DO_SET_MODE to approach lands, to lost is refused.
+        let mut out = Outbox::default();
+        l.on_frame(&frame(&command(MavCmd::MAV_CMD_REQUEST_MESSAGE, 435.0, 0.0), None), 0.2, 0, &snap, &mut out);
+        let names: Vec<String> = out
+            .messages
+            .iter()
+            .filter_map(|m| match m {
+                MavMessage::AVAILABLE_MODES(a) => Some(a.mode_name.to_str().unwrap().to_string()),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(
+            names,
+            ["idle", "start", "departure", "tracking", "approach", "landing", "landed", "lost", "manual"]
+        );
+        let approach = crate::groundstation::telemetry::custom_mode(State::Approach) as f32;
+        let mut out = Outbox::default();
+        l.on_frame(&frame(&command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, approach), None), 0.3, 0, &airborne(), &mut out);
+        assert_eq!(sent_command(&out).map(|c| c.1), Some(Command::Approach));
+        let lost = crate::groundstation::telemetry::custom_mode(State::Lost) as f32;
+        let mut out = Outbox::default();
+        l.on_frame(&frame(&command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, lost), None), 0.4, 0, &airborne(), &mut out);
+        assert_eq!(acks(&out), [MavResult::MAV_RESULT_DENIED]);
+        assert!(texts(&out)[0].contains("mode lost cannot be selected"), "{:?}", texts(&out));
+        let land = MavStandardMode::MAV_STANDARD_MODE_LAND as u32 as f32;
+        let mut out = Outbox::default();
+        l.on_frame(
+            &frame(&command(MavCmd::MAV_CMD_DO_SET_STANDARD_MODE, land, 0.0), None),
+            0.5,
+            0,
+            &airborne(),
+            &mut out,
+        );
+        assert_eq!(sent_command(&out).map(|c| c.1), Some(Command::Approach));
+        // Take-off to 5 m: refused with the reason; to the configured height: taken.
+        let mut to = |alt: f32, t: f64| {
+            let mut c = command(MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0, 0.0);
+            if let MavMessage::COMMAND_LONG(d) = &mut c {
+                d.param7 = alt;
+            }
+            let mut out = Outbox::default();
+            l.on_frame(&frame(&c, None), t, 0, &snap, &mut out);
+            out
+        };
+        let out = to(5.0, 0.6);
+        assert_eq!(acks(&out), [MavResult::MAV_RESULT_DENIED]);
+        assert!(texts(&out).concat().contains("5.00 m refused"), "{:?}", texts(&out));
+        assert_eq!(sent_command(&to(0.25, 0.7)).map(|c| c.1), Some(Command::Takeoff));
+    }
+
     #[test]
     fn disarm_in_flight_needs_force_arming_is_refused_and_unknown_commands_unsupported() {
         let mut l = link(None);
@@ -672,7 +920,8 @@ mod tests {
         for (cmd, p1, result) in [
             (MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, MavResult::MAV_RESULT_DENIED),
             (MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, 1.0, MavResult::MAV_RESULT_UNSUPPORTED),
-            (MavCmd::MAV_CMD_DO_SET_MODE, 0.0, MavResult::MAV_RESULT_UNSUPPORTED),
+            (MavCmd::MAV_CMD_DO_SET_MODE, 0.0, MavResult::MAV_RESULT_DENIED),
+            (MavCmd::MAV_CMD_GET_HOME_POSITION, 0.0, MavResult::MAV_RESULT_UNSUPPORTED),
         ] {
             let mut out = Outbox::default();
             l.on_frame(&frame(&command(cmd, p1, 0.0), None), 0.2, 0, &airborne(), &mut out);

@@ -47,11 +47,6 @@ impl State {
         }
     }
 
-    /// MAVLink custom_mode number of the state (documented in docs/groundstation.md).
-    pub fn number(self) -> u32 {
-        self as u32
-    }
-
     pub fn airborne(self) -> bool {
         matches!(
             self,
