@@ -338,8 +338,9 @@ fn pymavlink_python() -> std::path::PathBuf {
     }
     let venv = Path::new(ROOT).join("target/pyenv");
     let python = venv.join("bin/python3");
-    let has =
-        |p: &Path| std::process::Command::new(p).args(["-c", "import pymavlink"]).status().is_ok_and(|s| s.success());
+    let has = |p: &Path| {
+        std::process::Command::new(p).args(["-c", "import pymavlink, MAVProxy"]).status().is_ok_and(|s| s.success())
+    };
     if !has(&python) {
         let ok = std::process::Command::new("python3").args(["-m", "venv"]).arg(&venv).status().unwrap().success();
         assert!(ok, "python3 -m venv failed (Debian: apt-get install python3-venv)");
@@ -350,7 +351,7 @@ fn pymavlink_python() -> std::path::PathBuf {
             .status()
             .unwrap()
             .success();
-        assert!(ok, "pip could not install pymavlink from PyPI");
+        assert!(ok, "pip could not install pymavlink and MAVProxy from PyPI");
     }
     python
 }
@@ -455,4 +456,40 @@ async fn a_signed_takeoff_recorded_before_a_restart_is_refused_after_it() {
         let _ = stop_tx.send(());
         daemon.await.unwrap().unwrap();
     }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn mavproxy_flies_a_signed_mission_with_the_documented_commands() {
+    let python = pymavlink_python();
+    let _guard = REAL_TIME.lock().await;
+    let dir = tempfile::tempdir().unwrap();
+    let passphrase = "irland mavproxy bench";
+    let key_file = dir.path().join("mavlink.key");
+    std::fs::write(&key_file, key_hex(passphrase)).unwrap();
+    let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let client = tokio::process::Command::new(&python)
+        .arg(Path::new(ROOT).join("tests/python/mavproxy_session.py"))
+        .args(["--port", &port.to_string(), "--passphrase", passphrase])
+        .kill_on_drop(true)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut daemon = tokio::process::Command::new(env!("CARGO_BIN_EXE_irland"))
+        .current_dir(ROOT)
+        .args(["run", "--config", "config/sim.toml", "--set", "mission.auto_takeoff=false"])
+        .args(["--set", "mission.auto_approach_s=-1"])
+        .args(["--set", &format!("groundstation.connect=udpout:127.0.0.1:{port}")])
+        .args(["--set", &format!("groundstation.key_file={}", key_file.display())])
+        .kill_on_drop(true)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let out = tokio::time::timeout(Duration::from_secs(120), client.wait_with_output()).await.unwrap().unwrap();
+    let _ = daemon.start_kill();
+    let _ = daemon.wait().await;
+    let text = String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{text}");
+    assert!(text.contains("mavproxy session ok"), "{text}");
 }

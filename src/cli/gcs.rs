@@ -46,8 +46,8 @@ pub enum GcsAction {
     Abort,
     /// Back to tracking and stay there (MAV_CMD_DO_PAUSE_CONTINUE, pause).
     Hold,
-    /// Motors off (MAV_CMD_COMPONENT_ARM_DISARM). In flight this drops the UAV and needs
-    /// --force.
+    /// Motors off on the deck (MAV_CMD_COMPONENT_ARM_DISARM). In the air irland hands the
+    /// vehicle to the RC pilot instead (it never stops motors there); that needs --force.
     Disarm {
         #[arg(long)]
         force: bool,
@@ -55,6 +55,9 @@ pub enum GcsAction {
     /// Read or change parameters.
     #[command(subcommand)]
     Param(ParamAction),
+    /// Print the signing key MAVProxy derives from PASSPHRASE (`signing key "PASSPHRASE"`)
+    /// as the 64 hex digits a key file holds; nothing is sent.
+    Key { passphrase: String },
 }
 
 #[derive(Debug, clap::Subcommand)]
@@ -74,6 +77,10 @@ fn state_name(hb: &HEARTBEAT_DATA) -> String {
 }
 
 async fn console(args: &GcsArgs) -> anyhow::Result<()> {
+    if let GcsAction::Key { passphrase } = &args.action {
+        println!("{}", SigningKey::from_passphrase(passphrase).to_hex());
+        return Ok(());
+    }
     let key = args.key.as_deref().map(SigningKey::load).transpose()?;
     let mut c = GcsClient::connect(&args.connect, key.as_ref()).await?;
     let hb = c.wait_vehicle(Duration::from_secs_f64(args.timeout_s)).await?;
@@ -89,6 +96,7 @@ async fn console(args: &GcsArgs) -> anyhow::Result<()> {
         GcsAction::Disarm { force } => {
             command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 0.0, if *force { FORCE_DISARM } else { 0.0 })
         }
+        GcsAction::Key { .. } => return Ok(()), // answered before connecting
     };
     c.texts.clear();
     let result = c.command(cmd, params).await?;

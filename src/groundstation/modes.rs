@@ -77,7 +77,7 @@ pub fn modes_monitor() -> MavMessage {
 /// The command a mode request means, or why it cannot be selected.
 pub fn command_for_custom_mode(mode: u32) -> Result<Command, String> {
     let Some(state) = state_of_custom_mode(mode) else {
-        return Err(format!("custom mode {mode} is not irland's (its modes are 100–108: docs/groundstation.md)"));
+        return Err(format!("custom mode {mode} is not irland's (its modes are 100 to 108: docs/groundstation.md)"));
     };
     command_of(state).ok_or_else(|| format!("mode {} cannot be selected", state.name()))
 }

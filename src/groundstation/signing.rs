@@ -45,6 +45,11 @@ impl SigningKey {
         SigningKey(sha2::Sha256::digest(passphrase.as_bytes()).into())
     }
 
+    /// The 64 hex digits of a key file.
+    pub fn to_hex(&self) -> String {
+        self.0.iter().map(|b| format!("{b:02x}")).collect()
+    }
+
     /// Parses 64 hex digits (surrounding whitespace allowed).
     pub fn from_hex(text: &str) -> Option<Self> {
         let t = text.trim();
@@ -269,7 +274,7 @@ mod tests {
     #[test]
     fn key_files_hold_hex_and_debug_output_hides_the_key() {
         let key = SigningKey::from_passphrase("x");
-        let hex: String = key.0.iter().map(|b| format!("{b:02x}")).collect();
+        let hex = key.to_hex();
         assert_eq!(SigningKey::from_hex(&format!("  {hex}\n")), Some(key.clone()));
         assert_eq!(SigningKey::from_hex(&hex[..62]), None);
         assert_eq!(SigningKey::from_hex(&hex.replace('a', "g")).is_none(), hex.contains('a'));

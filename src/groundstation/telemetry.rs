@@ -163,7 +163,9 @@ pub fn sys_status(s: &Snapshot, counters: &LinkCounters) -> MavMessage {
         S::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | S::MAV_SYS_STATUS_SENSOR_3D_GYRO | S::MAV_SYS_STATUS_SENSOR_3D_ACCEL;
     let battery = S::MAV_SYS_STATUS_SENSOR_BATTERY;
     let present = camera | servos | autopilot | battery;
-    let mut health = S::empty();
+    // No geofence here: not present, not enabled; its health bit says "no breach", as
+    // for a disabled fence, so that clients (MAVProxy) do not announce one.
+    let mut health = S::MAV_SYS_STATUS_GEOFENCE;
     for (ok, bits) in
         [(s.camera_ok, camera), (s.servos_ok, servos), (s.autopilot_ok, autopilot), (s.battery_v.is_some(), battery)]
     {
@@ -317,6 +319,15 @@ mod tests {
     }
 
     #[test]
+    fn attitude_yaw_stays_within_plus_minus_pi() {
+        for heading in [0.0, 3.0, 3.3, 6.26, 7.0, -4.0] {
+            let s = Snapshot { attitude_rad: Some((0.0, 0.0)), heading_rad: Some(heading), ..Default::default() };
+            let Some(MavMessage::ATTITUDE(a)) = attitude(&s) else { unreachable!() };
+            assert!((-std::f32::consts::PI..=std::f32::consts::PI).contains(&a.yaw), "{heading} → {}", a.yaw);
+        }
+    }
+
+    #[test]
     fn long_texts_are_chunked_and_short_ones_are_not() {
         assert_eq!(status_texts(MavSeverity::MAV_SEVERITY_INFO, "state: tracking", 7).len(), 1);
         let long = "state: manual: RC serial switch turned off: pilot has control";
@@ -341,5 +352,21 @@ mod tests {
         assert!(st.onboard_control_sensors_health.contains(MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_VISION_POSITION));
         assert!(!st.onboard_control_sensors_health.contains(MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS));
         assert_eq!((st.voltage_battery, st.errors_comm), (11100, 3));
+        // Bit by bit: present and enabled are exactly the devices irland has.
+        use MavSysStatusSensor as B;
+        let have = B::MAV_SYS_STATUS_SENSOR_VISION_POSITION
+            | B::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+            | B::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+            | B::MAV_SYS_STATUS_SENSOR_3D_GYRO
+            | B::MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | B::MAV_SYS_STATUS_SENSOR_BATTERY;
+        assert_eq!(st.onboard_control_sensors_present, have);
+        assert_eq!(st.onboard_control_sensors_enabled, have);
+        assert!(!st.onboard_control_sensors_present.contains(B::MAV_SYS_STATUS_GEOFENCE), "no fence");
+        assert!(st.onboard_control_sensors_health.contains(B::MAV_SYS_STATUS_GEOFENCE), "and no breach");
+        assert_eq!(st.onboard_control_sensors_health - have, B::MAV_SYS_STATUS_GEOFENCE);
+        assert!(st.onboard_control_sensors_present_extended.is_empty(), "no parachute");
+        assert!(st.onboard_control_sensors_enabled_extended.is_empty());
+        assert!(st.onboard_control_sensors_health_extended.is_empty());
     }
 }

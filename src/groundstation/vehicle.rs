@@ -272,11 +272,10 @@ impl VehicleLink {
             }
             return;
         }
-        if verdict == Verdict::Valid && self.verifier.is_some() && frame.signed() {
-            if protected || now_s - self.last_streams_save_s >= STREAMS_SAVE_PERIOD_S {
-                self.last_streams_save_s = now_s;
-                out.persist_streams = true;
-            }
+        let signed = verdict == Verdict::Valid && self.verifier.is_some() && frame.signed();
+        if signed && (protected || now_s - self.last_streams_save_s >= STREAMS_SAVE_PERIOD_S) {
+            self.last_streams_save_s = now_s;
+            out.persist_streams = true;
         }
         let sender = frame.sender();
         match msg {
@@ -408,10 +407,7 @@ impl VehicleLink {
                 // param7: the altitude. irland climbs to its configured take-off height.
                 let want = self.tunables.stack.mission.takeoff_height_m;
                 if p[6].is_finite() && p[6] != 0.0 && (p[6] as f64 - want).abs() > TAKEOFF_ALTITUDE_TOLERANCE_M {
-                    let text = format!(
-                        "take-off climbs {want:.2} m (MIS_TKOFF_ALT); {:.2} m refused",
-                        p[6]
-                    );
+                    let text = format!("take-off climbs {want:.2} m (MIS_TKOFF_ALT); {:.2} m refused", p[6]);
                     return deny(MavResult::MAV_RESULT_DENIED, &text, self, out);
                 }
                 Command::Takeoff
@@ -796,6 +792,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(deprecated)] // GET_HOME_POSITION: what MAVProxy still polls
     fn command_int_is_command_long_and_unimplemented_commands_are_unsupported_signed_or_not() {
         let key = SigningKey::from_passphrase("k");
         let mut l = link(Some(&key));
@@ -906,6 +903,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(deprecated)] // GET_HOME_POSITION: what MAVProxy still polls
     fn disarm_in_flight_needs_force_arming_is_refused_and_unknown_commands_unsupported() {
         let mut l = link(None);
         let mut out = Outbox::default();

@@ -19,6 +19,8 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
 STATES = ["idle", "start", "departure", "tracking", "approach", "landing", "landed", "lost", "manual"]
+# irland's custom_mode numbers start above every ArduPilot mode table.
+MODE_BASE = 100
 
 
 class Session:
@@ -42,7 +44,8 @@ class Session:
             return None
         kind = msg.get_type()
         if kind == "HEARTBEAT" and msg.type != mavutil.mavlink.MAV_TYPE_GCS:
-            state = STATES[msg.custom_mode] if msg.custom_mode < len(STATES) else str(msg.custom_mode)
+            n = msg.custom_mode - MODE_BASE
+            state = STATES[n] if 0 <= n < len(STATES) else str(msg.custom_mode)
             if not self.states or self.states[-1] != state:
                 self.states.append(state)
             self.armed = bool(msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
