@@ -11,6 +11,7 @@ Exit status 0 on success; otherwise the first failed expectation is printed.
 """
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -31,6 +32,9 @@ class Session:
         self.states = []
         self.armed = None
         self.next_heartbeat = 0.0
+        # Every message type the vehicle sent, with its checks' failures.
+        self.kinds = {}
+        self.bad = []
 
     def heartbeat(self):
         if time.monotonic() >= self.next_heartbeat:
@@ -43,6 +47,11 @@ class Session:
         if msg is None:
             return None
         kind = msg.get_type()
+        if msg.get_srcSystem() != 255:
+            self.kinds[kind] = self.kinds.get(kind, 0) + 1
+            why = check(msg)
+            if why:
+                self.bad.append(f"{kind}: {why}: {msg}")
         if kind == "HEARTBEAT" and msg.type != mavutil.mavlink.MAV_TYPE_GCS:
             n = msg.custom_mode - MODE_BASE
             state = STATES[n] if 0 <= n < len(STATES) else str(msg.custom_mode)
@@ -83,6 +92,67 @@ class Session:
         )
 
 
+def finite(*values):
+    return all(math.isfinite(v) for v in values)
+
+
+def check(msg):
+    """What is wrong with a message the vehicle sent, per the common dialect; None if fine."""
+    L = mavutil.mavlink
+    kind = msg.get_type()
+    if kind == "BAD_DATA":
+        return "does not decode"
+    if kind == "HEARTBEAT":
+        if not 100 <= msg.custom_mode <= 108:
+            return "custom_mode outside irland's 100-108"
+        if not msg.base_mode & L.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return "custom mode flag clear"
+    elif kind == "SYS_STATUS":
+        fence = L.MAV_SYS_STATUS_GEOFENCE
+        if msg.onboard_control_sensors_present & fence or msg.onboard_control_sensors_enabled & fence:
+            return "a geofence reported"
+        if not msg.onboard_control_sensors_health & fence:
+            return "a fence breach reported"
+        if (msg.onboard_control_sensors_present_extended or msg.onboard_control_sensors_enabled_extended
+                or msg.onboard_control_sensors_health_extended):
+            return "extended sensors (a parachute?) reported"
+        if msg.onboard_control_sensors_enabled & ~msg.onboard_control_sensors_present:
+            return "enabled but not present"
+    elif kind == "ATTITUDE":
+        if not (finite(msg.roll, msg.pitch, msg.yaw) and -math.pi <= msg.yaw <= math.pi):
+            return "yaw outside -pi..pi"
+        if abs(msg.roll) > math.pi / 2 or abs(msg.pitch) > math.pi / 2:
+            return "attitude out of range"
+    elif kind == "LOCAL_POSITION_NED":
+        if not finite(msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz) or max(abs(msg.x), abs(msg.y), abs(msg.z)) > 10:
+            return "position not a few metres from the pattern"
+    elif kind == "LANDING_TARGET":
+        if msg.frame != L.MAV_FRAME_BODY_FRD:
+            return "frame"
+    elif kind == "NAMED_VALUE_FLOAT":
+        if msg.name not in ("TRK_ERR", "EST_CONF") or not finite(msg.value):
+            return "name or value"
+    elif kind == "STATUSTEXT":
+        if not 0 <= msg.severity <= 7:
+            return "severity"
+    elif kind == "CURRENT_MODE":
+        if not 100 <= msg.custom_mode <= 108:
+            return "custom_mode"
+    elif kind == "AVAILABLE_MODES":
+        if msg.mode_name not in STATES or msg.custom_mode != MODE_BASE + STATES.index(msg.mode_name):
+            return "mode name and number"
+        if msg.number_modes != len(STATES) or not 1 <= msg.mode_index <= len(STATES):
+            return "mode index"
+    elif kind == "PARAM_VALUE":
+        if msg.param_type != L.MAV_PARAM_TYPE_REAL32 or not finite(msg.param_value):
+            return "type or value"
+    elif kind == "COMMAND_ACK":
+        if msg.result not in (L.MAV_RESULT_ACCEPTED, L.MAV_RESULT_DENIED, L.MAV_RESULT_TEMPORARILY_REJECTED,
+                              L.MAV_RESULT_UNSUPPORTED):
+            return "result"
+    return None
+
+
 def expect(cond, what):
     if not cond:
         raise AssertionError(what)
@@ -115,6 +185,11 @@ def main():
     expect(count is not None and len(params) == count, f"parameter list incomplete: {len(params)} of {count}")
     expect("PID_XY_P" in params and "FS_GCS_ACTION" in params, f"names: {sorted(params)}")
     print(f"{count} parameters, PID_XY_P = {params['PID_XY_P']}")
+
+    # The modes on request (a read, open to anyone).
+    s.m.mav.command_long_send(s.m.target_system, s.m.target_component,
+                              mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0, 435, 0, 0, 0, 0, 0, 0)
+    s.wait("AVAILABLE_MODES", lambda m: m.get_type() == "AVAILABLE_MODES" and m.mode_index == 9, 3)
 
     # Unsigned commands are refused.
     result = s.command(mavutil.mavlink.MAV_CMD_NAV_TAKEOFF)
@@ -159,6 +234,14 @@ def main():
     s.wait("landed and disarmed", lambda m: s.states[-1] == "landed" and s.armed is False, 40)
     expect(s.states[3:7] == ["tracking", "approach", "landing", "landed"], f"states {s.states}")
     print("approach accepted; states", s.states, "motors off")
+
+    # Every message type seen has passed its checks.
+    for kind in ["HEARTBEAT", "SYS_STATUS", "ATTITUDE", "LOCAL_POSITION_NED", "LANDING_TARGET", "NAMED_VALUE_FLOAT",
+                 "STATUSTEXT", "CURRENT_MODE", "AVAILABLE_MODES", "AVAILABLE_MODES_MONITOR", "PARAM_VALUE",
+                 "COMMAND_ACK"]:
+        expect(kind in s.kinds, f"never received {kind}: {sorted(s.kinds)}")
+    expect(not s.bad, "messages that break the dialect: " + "; ".join(s.bad[:5]))
+    print("decoded and checked:", ", ".join(f"{k} {n}" for k, n in sorted(s.kinds.items())))
 
 
 if __name__ == "__main__":
