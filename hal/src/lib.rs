@@ -5,6 +5,7 @@
 //!   emulator ([`camera::mock::MockPixArt`]).
 //! - [`servo`]: pan/tilt servos ([`servo::PanTilt`]): pulse calibration, sysfs and rppal
 //!   PWM backends, ADS1115 potentiometer feedback, and a slew-limited mock.
+//! - [`linux_i2c`]: `/dev/i2c-N`, with the Raspberry Pi's NACK (EREMOTEIO) reported as one.
 //! - [`asctec`]: the AscTec autopilot's serial protocol ([`asctec::Autopilot`]): a sans-IO
 //!   codec, an async link over `tokio-serial`, and an emulator of the autopilot's side.
 //!
@@ -15,6 +16,7 @@
 
 pub mod asctec;
 pub mod camera;
+pub mod linux_i2c;
 pub mod servo;
 
 pub mod time;

@@ -150,7 +150,7 @@ fn feedback(cfg: &Config, sim: Option<&SimDevices>) -> Result<Box<dyn AngleFeedb
         (FeedbackBackend::Sim, None) | (FeedbackBackend::Model, _) => Box::new(ModelFeedback::new(0.015)),
         (FeedbackBackend::Ads1115, _) => {
             let p = cfg.servos.ads1115_i2c_path.display().to_string();
-            let bus = linux_embedded_hal::I2cdev::new(&cfg.servos.ads1115_i2c_path).map_err(|e| DeviceError::Open {
+            let bus = irland_hal::linux_i2c::LinuxI2c::open(&cfg.servos.ads1115_i2c_path).map_err(|e| DeviceError::Open {
                 what: "ADS1115 bus",
                 path: p.clone(),
                 source: e.into(),
@@ -262,8 +262,15 @@ pub fn open(cfg: &Config, origin: Instant) -> Result<Opened, DeviceError> {
                 move || {
                     let (port, baud) = (port.clone(), baud);
                     async move {
-                        use tokio_serial::SerialPortBuilderExt;
-                        tokio_serial::new(&port, baud).open_native_async().map_err(std::io::Error::other)
+                        use tokio_serial::{DataBits, FlowControl, Parity, SerialPortBuilderExt, StopBits};
+                        // The AscTec HL serial port: 8N1, no flow control (set, not assumed).
+                        tokio_serial::new(&port, baud)
+                            .data_bits(DataBits::Eight)
+                            .parity(Parity::None)
+                            .stop_bits(StopBits::One)
+                            .flow_control(FlowControl::None)
+                            .open_native_async()
+                            .map_err(std::io::Error::other)
                     }
                 },
                 cfg,

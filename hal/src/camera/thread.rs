@@ -154,9 +154,9 @@ pub fn open_linux(
     sensitivity: super::pixart::Sensitivity,
     flips: super::AxisFlips,
 ) -> Result<
-    super::pixart::PixArt<linux_embedded_hal::I2cdev, linux_embedded_hal::Delay>,
+    super::pixart::PixArt<crate::linux_i2c::LinuxI2c, linux_embedded_hal::Delay>,
     linux_embedded_hal::i2cdev::linux::LinuxI2CError,
 > {
-    let bus = linux_embedded_hal::I2cdev::new(path)?;
+    let bus = crate::linux_i2c::LinuxI2c::open(path)?;
     Ok(super::pixart::PixArt::new(bus, linux_embedded_hal::Delay, sensitivity, flips))
 }
