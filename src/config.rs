@@ -197,6 +197,12 @@ pub struct AutopilotConfig {
     /// interface active, release on emergency or a mode change in the air, and check the
     /// switch bit against the RC channel. Off only for a firmware whose word differs.
     pub use_flight_mode: bool,
+    /// IMU_CALCDATA's sign conventions, which the drivers disagree about
+    /// (`ref/asctec-hl-protocol.md` §9.3): irland wants roll positive right wing down,
+    /// pitch positive nose up, yaw (heading) counter-clockwise. Set a flag to flip one.
+    pub invert_imu_roll: bool,
+    pub invert_imu_pitch: bool,
+    pub invert_imu_yaw: bool,
 }
 
 impl Default for AutopilotConfig {
@@ -210,6 +216,9 @@ impl Default for AutopilotConfig {
             motor_gesture: MotorGestureConfig::Directional,
             gesture_attempts: 2,
             use_flight_mode: true,
+            invert_imu_roll: false,
+            invert_imu_pitch: false,
+            invert_imu_yaw: false,
         }
     }
 }

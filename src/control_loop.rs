@@ -104,6 +104,25 @@ pub struct LoopConfig {
     /// Read LL_STATUS's flightMode word (attitude mode, serial active, emergency, the
     /// switch bit); off for a firmware whose word does not follow the SDK's bits.
     pub use_flight_mode: bool,
+    /// Flip the sign of the IMU's roll, pitch, heading (the firmware's convention).
+    pub imu_signs: ImuSigns,
+}
+
+/// Which IMU angles arrive with the opposite sign to irland's convention.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ImuSigns {
+    pub invert_roll: bool,
+    pub invert_pitch: bool,
+    pub invert_yaw: bool,
+}
+
+impl ImuSigns {
+    /// The telemetry's angles in irland's convention.
+    fn apply(&self, t: &mut TelemetryInput) {
+        let flip = |inv: bool, v: f64| if inv { -v } else { v };
+        t.attitude_rad = t.attitude_rad.map(|(r, p)| (flip(self.invert_roll, r), flip(self.invert_pitch, p)));
+        t.heading_rad = t.heading_rad.map(|h| flip(self.invert_yaw, h));
+    }
 }
 
 impl LoopConfig {
@@ -115,6 +134,11 @@ impl LoopConfig {
             max_run_s: d.max_run_s,
             camera_stale_s: d.camera_stale_ms as f64 / 1000.0,
             use_flight_mode: cfg.autopilot.use_flight_mode,
+            imu_signs: ImuSigns {
+                invert_roll: cfg.autopilot.invert_imu_roll,
+                invert_pitch: cfg.autopilot.invert_imu_pitch,
+                invert_yaw: cfg.autopilot.invert_imu_yaw,
+            },
         }
     }
 }
@@ -352,7 +376,8 @@ impl ControlLoop {
             }
             CameraInput::Missing => None,
         };
-        let tel = input.telemetry;
+        let mut tel = input.telemetry;
+        self.cfg.imu_signs.apply(&mut tel);
         let fresh = now - tel.imu_t_s <= ATTITUDE_FRESH_S;
         let (servo_pan, servo_tilt) = input.servo_rad;
         let mount = frame.and_then(|f| f.mount_rad);
@@ -572,6 +597,17 @@ mod tests {
     }
 
     #[test]
+    fn imu_sign_flags_flip_the_angles_the_stack_sees() {
+        let mut cfg = crate::config::Config::default();
+        cfg.autopilot.invert_imu_pitch = true;
+        cfg.autopilot.invert_imu_yaw = true;
+        let mut l = ControlLoop::new(StackConfig::default(), LoopConfig::of(&cfg));
+        let out = l.step(input(1.0));
+        assert_eq!((out.frame.attitude_rad, out.frame.imu_heading_rad), (Some((0.01, 0.02)), Some(-0.3)));
+        assert_eq!(out.record.pitch_rad, Some(0.02), "the record shows what the stack used");
+    }
+
+    #[test]
     fn stale_attitude_is_not_used() {
         let mut l = ControlLoop::new(StackConfig::default(), LoopConfig::of(&crate::config::Config::default()));
         let out = l.step(input(1.0));
@@ -603,7 +639,13 @@ mod tests {
 
     #[test]
     fn commands_are_answered_and_the_exit_follows_the_config() {
-        let cfg = LoopConfig { exit_after_landing: false, max_run_s: 5.0, camera_stale_s: 0.04, use_flight_mode: true };
+        let cfg = LoopConfig {
+            exit_after_landing: false,
+            max_run_s: 5.0,
+            camera_stale_s: 0.04,
+            use_flight_mode: true,
+            imu_signs: ImuSigns::default(),
+        };
         let mut l = ControlLoop::new(StackConfig::default(), cfg);
         let mut inp = input(1.0);
         inp.requests.push(ToControl::Command { id: 7, command: Command::Takeoff });

@@ -112,7 +112,13 @@ fn the_control_loop_step_allocates_only_on_state_changes() {
     cfg.mission.auto_takeoff = true;
     let mut control = ControlLoop::new(
         cfg,
-        LoopConfig { exit_after_landing: false, max_run_s: 0.0, camera_stale_s: 0.04, use_flight_mode: true },
+        LoopConfig {
+            exit_after_landing: false,
+            max_run_s: 0.0,
+            camera_stale_s: 0.04,
+            use_flight_mode: true,
+            imu_signs: Default::default(),
+        },
     );
     let cam = CameraModel::default();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);

@@ -150,11 +150,8 @@ fn feedback(cfg: &Config, sim: Option<&SimDevices>) -> Result<Box<dyn AngleFeedb
         (FeedbackBackend::Sim, None) | (FeedbackBackend::Model, _) => Box::new(ModelFeedback::new(0.015)),
         (FeedbackBackend::Ads1115, _) => {
             let p = cfg.servos.ads1115_i2c_path.display().to_string();
-            let bus = irland_hal::linux_i2c::LinuxI2c::open(&cfg.servos.ads1115_i2c_path).map_err(|e| DeviceError::Open {
-                what: "ADS1115 bus",
-                path: p.clone(),
-                source: e.into(),
-            })?;
+            let bus = irland_hal::linux_i2c::LinuxI2c::open(&cfg.servos.ads1115_i2c_path)
+                .map_err(|e| DeviceError::Open { what: "ADS1115 bus", path: p.clone(), source: e.into() })?;
             let pot = |c: &crate::config::ServoCalibrationConfig| PotCalibration {
                 volts_at_neutral: c.pot_volts_at_neutral,
                 deg_per_volt: c.pot_deg_per_volt,
