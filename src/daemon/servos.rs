@@ -6,29 +6,52 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use irland_hal::servo::{PanTilt, ServoAngles};
+use irland_hal::servo::feedback::ModelFeedback;
+use irland_hal::servo::{AngleFeedback, PanTilt, ServoAngles};
 
 /// What the control loop and the driver loop share.
-#[derive(Default)]
 struct Shared {
     command: Mutex<(f64, f64)>,
     measured: Mutex<ServoAngles>,
     stop: AtomicBool,
     errors: AtomicU64,
+    /// Takes over from the last good reading when the feedback fails: a stale angle kept
+    /// forever would tilt every estimate by the servos' travel since.
+    model: Mutex<ModelFeedback>,
+}
+
+impl Default for Shared {
+    fn default() -> Self {
+        Shared {
+            command: Mutex::default(),
+            measured: Mutex::default(),
+            stop: AtomicBool::default(),
+            errors: AtomicU64::default(),
+            model: Mutex::new(ModelFeedback::new(0.015)),
+        }
+    }
 }
 
 impl Shared {
-    /// Writes the latest command and reads the angles back.
+    /// Writes the latest command and reads the angles back; a failed read reports the
+    /// servo model's angles instead (and counts, and warns).
     fn tick(&self, servos: &mut dyn PanTilt, now_s: f64) {
         let (pan, tilt) = *self.command.lock().unwrap_or_else(|p| p.into_inner());
-        match servos.command(pan, tilt, now_s).and_then(|_| servos.measured(now_s)) {
-            Ok(a) => *self.measured.lock().unwrap_or_else(|p| p.into_inner()) = a,
+        let mut model = self.model.lock().unwrap_or_else(|p| p.into_inner());
+        let measured = match servos.command(pan, tilt, now_s).and_then(|_| servos.measured(now_s)) {
+            Ok(a) => {
+                model.follow((a.pan_rad, a.tilt_rad), now_s);
+                a
+            }
             Err(err) => {
                 if self.errors.fetch_add(1, Ordering::Relaxed).is_multiple_of(100) {
-                    tracing::warn!(error = %err, "servo write/read failed");
+                    tracing::warn!(error = %err, "servo write/read failed: the servo model stands in for the feedback");
                 }
+                let (pan_rad, tilt_rad) = model.read((pan, tilt), now_s).unwrap_or((pan, tilt));
+                ServoAngles { t_sample_s: now_s, pan_rad, tilt_rad }
             }
-        }
+        };
+        *self.measured.lock().unwrap_or_else(|p| p.into_inner()) = measured;
     }
 }
 
@@ -117,5 +140,49 @@ impl ServoDriver {
                 let _ = t.await;
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use irland_hal::servo::ServoError;
+
+    /// Servos whose feedback reads 0.1 rad once, then fails.
+    struct FailingFeedback {
+        reads: u32,
+    }
+
+    impl PanTilt for FailingFeedback {
+        fn command(&mut self, _pan: f64, _tilt: f64, _now_s: f64) -> Result<(), ServoError> {
+            Ok(())
+        }
+        fn measured(&mut self, now_s: f64) -> Result<ServoAngles, ServoError> {
+            self.reads += 1;
+            match self.reads {
+                1 => Ok(ServoAngles { t_sample_s: now_s, pan_rad: 0.1, tilt_rad: 0.1 }),
+                _ => Err(ServoError::Feedback("AIN0: no conversion after 40 polls".into())),
+            }
+        }
+        fn safe_pose(&mut self, _now_s: f64) -> Result<(), ServoError> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn failed_feedback_falls_back_to_the_model_from_the_last_good_reading() {
+        let shared = Shared::default();
+        let mut servos = FailingFeedback { reads: 0 };
+        shared.tick(&mut servos, 0.0);
+        *shared.command.lock().unwrap() = (0.5, -0.2);
+        shared.tick(&mut servos, 0.01);
+        let m = *shared.measured.lock().unwrap();
+        assert!(m.pan_rad > 0.1 && m.pan_rad < 0.5, "moving from 0.1 towards 0.5: {m:?}");
+        for i in 2..20 {
+            shared.tick(&mut servos, i as f64 * 0.02);
+        }
+        let m = *shared.measured.lock().unwrap();
+        assert!((m.pan_rad - 0.5).abs() < 1e-3 && (m.tilt_rad + 0.2).abs() < 1e-3, "settled: {m:?}");
+        assert_eq!(shared.errors.load(Ordering::Relaxed), 19, "every failed read counted");
     }
 }

@@ -1,7 +1,7 @@
 //! Servo angle feedback: the potentiometer wiper through an ADS1115, or a model of the
 //! servo's response when no ADC is fitted.
 
-use ads1x1x::{channel, Ads1x1x, FullScaleRange, TargetAddr};
+use ads1x1x::{channel, Ads1x1x, DataRate16Bit, FullScaleRange, TargetAddr};
 use embedded_hal::i2c::I2c;
 
 use super::{AngleFeedback, ServoError};
@@ -23,7 +23,10 @@ impl PotCalibration {
     }
 }
 
-/// Both pots on one ADS1115 (pan on AIN0, tilt on AIN1), ±4.096 V range.
+/// Both pots on one ADS1115 (pan on AIN0, tilt on AIN1), ±4.096 V range, 860 samples/s:
+/// two single-shot conversions take ~2.4 ms of the 20 ms servo tick (at the default
+/// 128 SPS they took 16 ms). The status polls are bounded, so a stuck conversion is an
+/// error, not a thread that spins on the camera's bus forever.
 pub struct Ads1115Feedback<I2C> {
     adc: Ads1x1x<I2C, ads1x1x::ic::Ads1115, ads1x1x::ic::Resolution16Bit, ads1x1x::mode::OneShot>,
     pan: PotCalibration,
@@ -32,12 +35,33 @@ pub struct Ads1115Feedback<I2C> {
 
 const VOLTS_PER_LSB: f64 = 4.096 / 32768.0;
 
+/// Status polls per conversion before giving up: a conversion at 860 SPS takes 1.2 ms,
+/// a poll at 400 kHz ~0.1 ms.
+pub const MAX_POLLS_PER_CONVERSION: u32 = 40;
+
 impl<I2C: I2c> Ads1115Feedback<I2C> {
     /// Opens the ADC on `i2c` at its default address.
     pub fn new(i2c: I2C, pan: PotCalibration, tilt: PotCalibration) -> Result<Self, ServoError> {
         let mut adc = Ads1x1x::new_ads1115(i2c, TargetAddr::default());
         adc.set_full_scale_range(FullScaleRange::Within4_096V).map_err(|e| ServoError::Feedback(format!("{e:?}")))?;
+        adc.set_data_rate(DataRate16Bit::Sps860).map_err(|e| ServoError::Feedback(format!("{e:?}")))?;
         Ok(Ads1115Feedback { adc, pan, tilt })
+    }
+
+    /// One single-shot conversion, polled at most [`MAX_POLLS_PER_CONVERSION`] times.
+    fn convert<C>(&mut self, ch: impl Fn() -> C, name: &str) -> Result<i16, ServoError>
+    where
+        C: ads1x1x::ChannelId<Ads1x1x<I2C, ads1x1x::ic::Ads1115, ads1x1x::ic::Resolution16Bit, ads1x1x::mode::OneShot>>,
+        I2C::Error: core::fmt::Debug,
+    {
+        for _ in 0..MAX_POLLS_PER_CONVERSION {
+            match self.adc.read(ch()) {
+                Ok(v) => return Ok(v),
+                Err(nb::Error::WouldBlock) => continue,
+                Err(nb::Error::Other(e)) => return Err(ServoError::Feedback(format!("{name}: {e:?}"))),
+            }
+        }
+        Err(ServoError::Feedback(format!("{name}: no conversion after {MAX_POLLS_PER_CONVERSION} polls")))
     }
 }
 
@@ -46,10 +70,8 @@ where
     I2C::Error: core::fmt::Debug,
 {
     fn read(&mut self, _commanded: (f64, f64), _now_s: Seconds) -> Result<(f64, f64), ServoError> {
-        let a0 =
-            nb::block!(self.adc.read(channel::SingleA0)).map_err(|e| ServoError::Feedback(format!("AIN0: {e:?}")))?;
-        let a1 =
-            nb::block!(self.adc.read(channel::SingleA1)).map_err(|e| ServoError::Feedback(format!("AIN1: {e:?}")))?;
+        let a0 = self.convert(|| channel::SingleA0, "AIN0")?;
+        let a1 = self.convert(|| channel::SingleA1, "AIN1")?;
         Ok((self.pan.angle_rad(a0 as f64 * VOLTS_PER_LSB), self.tilt.angle_rad(a1 as f64 * VOLTS_PER_LSB)))
     }
 }
@@ -65,6 +87,12 @@ impl ModelFeedback {
     /// 15 ms: the short lag of a hobby servo after its slew limit.
     pub fn new(time_constant_s: f64) -> Self {
         ModelFeedback { time_constant_s, state: None }
+    }
+
+    /// Starts the model from angles measured at `now_s` (so that it takes over from the
+    /// last good reading when a sensor fails).
+    pub fn follow(&mut self, angles: (f64, f64), now_s: Seconds) {
+        self.state = Some((angles, now_s));
     }
 }
 
@@ -103,19 +131,21 @@ mod tests {
         // one-shot start, a status poll (conversion done) and the conversion register 0x00.
         let addr = 0x48;
         let fsr = [0x01, 0x83, 0x83]; // PGA ±4.096 V (bits 11:9 = 001) on the default config
-        let start_a0 = [0x01, 0xC3, 0x83];
-        let start_a1 = [0x01, 0xD3, 0x83];
+        let rate = [0x01, 0x83, 0xE3]; // 860 SPS (bits 7:5 = 111)
+        let start_a0 = [0x01, 0xC3, 0xE3];
+        let start_a1 = [0x01, 0xD3, 0xE3];
         let expectations = [
             Transaction::write(addr, fsr.to_vec()),
+            Transaction::write(addr, rate.to_vec()),
             // AIN0: not busy → start → done → conversion
-            Transaction::write_read(addr, vec![0x01], vec![0x83, 0x83]),
+            Transaction::write_read(addr, vec![0x01], vec![0x83, 0xE3]),
             Transaction::write(addr, start_a0.to_vec()),
-            Transaction::write_read(addr, vec![0x01], vec![0xC3, 0x83]),
+            Transaction::write_read(addr, vec![0x01], vec![0xC3, 0xE3]),
             Transaction::write_read(addr, vec![0x00], vec![0x40, 0x00]),
             // AIN1
-            Transaction::write_read(addr, vec![0x01], vec![0xC3, 0x83]),
+            Transaction::write_read(addr, vec![0x01], vec![0xC3, 0xE3]),
             Transaction::write(addr, start_a1.to_vec()),
-            Transaction::write_read(addr, vec![0x01], vec![0xD3, 0x83]),
+            Transaction::write_read(addr, vec![0x01], vec![0xD3, 0xE3]),
             Transaction::write_read(addr, vec![0x00], vec![0x20, 0x00]),
         ];
         let mut i2c = Mock::new(&expectations);
@@ -125,6 +155,22 @@ mod tests {
         // 0x4000 = 2.048 V, 0x2000 = 1.024 V
         assert!((pan - ((2.048 - 1.65) * 60.0f64).to_radians()).abs() < 1e-6);
         assert!((tilt - ((1.024 - 1.65) * 60.0f64).to_radians()).abs() < 1e-6);
+        i2c.done();
+    }
+
+    #[test]
+    fn a_conversion_that_never_finishes_is_an_error_after_bounded_polls() {
+        let addr = 0x48;
+        let mut expectations =
+            vec![Transaction::write(addr, vec![0x01, 0x83, 0x83]), Transaction::write(addr, vec![0x01, 0x83, 0xE3])];
+        // Busy (OS bit clear) on every poll.
+        expectations
+            .extend((0..MAX_POLLS_PER_CONVERSION).map(|_| Transaction::write_read(addr, vec![0x01], vec![0x03, 0xE3])));
+        let mut i2c = Mock::new(&expectations);
+        let cal = PotCalibration { volts_at_neutral: 1.65, deg_per_volt: 60.0 };
+        let mut fb = Ads1115Feedback::new(i2c.clone(), cal, cal).unwrap();
+        let e = fb.read((0.0, 0.0), 0.0).unwrap_err().to_string();
+        assert!(e.contains("AIN0: no conversion after 40 polls"), "{e}");
         i2c.done();
     }
 }
