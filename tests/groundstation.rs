@@ -356,18 +356,20 @@ fn pymavlink_python() -> std::path::PathBuf {
     python
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn pymavlink_flies_a_signed_mission() {
+/// Flies the simulated daemon (signed with `passphrase`, commanded take-off and approach)
+/// against the Python ground-station script `script`, which listens on the port it is
+/// given with `--port`; returns the script's output after checking it succeeded.
+async fn python_session(script: &str, passphrase: &str, args: impl Fn(&Path) -> Vec<String>) -> String {
     let python = pymavlink_python();
     let _guard = REAL_TIME.lock().await;
     let dir = tempfile::tempdir().unwrap();
     let key_file = dir.path().join("mavlink.key");
-    std::fs::write(&key_file, key_hex("pymavlink bench")).unwrap();
+    std::fs::write(&key_file, key_hex(passphrase)).unwrap();
     let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let client = tokio::process::Command::new(python)
-        .arg(Path::new(ROOT).join("tests/python/gcs_session.py"))
-        .args(["--port", &port.to_string(), "--key-file"])
-        .arg(&key_file)
+        .arg(Path::new(ROOT).join("tests/python").join(script))
+        .args(["--port", &port.to_string()])
+        .args(args(&key_file))
         .kill_on_drop(true)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
@@ -388,12 +390,28 @@ async fn pymavlink_flies_a_signed_mission() {
     let _ = daemon.start_kill();
     let _ = daemon.wait().await;
     let text = String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "pymavlink session failed:\n{text}");
-    assert!(text.contains("motors off"), "{text}");
+    assert!(out.status.success(), "{script} failed:\n{text}");
+    text
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn pymavlink_flies_a_signed_mission() {
+    let text =
+        python_session("gcs_session.py", "pymavlink bench", |key| vec!["--key-file".into(), key.display().to_string()])
+            .await;
+    assert!(text.contains("motors off") && text.contains("decoded and checked"), "{text}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn mavproxy_flies_a_signed_mission_with_the_documented_commands() {
+    let passphrase = "irland mavproxy bench";
+    let text =
+        python_session("mavproxy_session.py", passphrase, |_| vec!["--passphrase".into(), passphrase.into()]).await;
+    assert!(text.contains("mavproxy session ok"), "{text}");
 }
 
 /// A key file's text for `passphrase`: SHA-256 as hex, the key MAVProxy's
-/// `signing setup PASSPHRASE` uses.
+/// `signing key "PASSPHRASE"` uses.
 fn key_hex(passphrase: &str) -> String {
     use sha2::Digest;
     sha2::Sha256::digest(passphrase.as_bytes()).iter().map(|b| format!("{b:02x}")).collect()
@@ -456,40 +474,4 @@ async fn a_signed_takeoff_recorded_before_a_restart_is_refused_after_it() {
         let _ = stop_tx.send(());
         daemon.await.unwrap().unwrap();
     }
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn mavproxy_flies_a_signed_mission_with_the_documented_commands() {
-    let python = pymavlink_python();
-    let _guard = REAL_TIME.lock().await;
-    let dir = tempfile::tempdir().unwrap();
-    let passphrase = "irland mavproxy bench";
-    let key_file = dir.path().join("mavlink.key");
-    std::fs::write(&key_file, key_hex(passphrase)).unwrap();
-    let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let client = tokio::process::Command::new(&python)
-        .arg(Path::new(ROOT).join("tests/python/mavproxy_session.py"))
-        .args(["--port", &port.to_string(), "--passphrase", passphrase])
-        .kill_on_drop(true)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut daemon = tokio::process::Command::new(env!("CARGO_BIN_EXE_irland"))
-        .current_dir(ROOT)
-        .args(["run", "--config", "config/sim.toml", "--set", "mission.auto_takeoff=false"])
-        .args(["--set", "mission.auto_approach_s=-1"])
-        .args(["--set", &format!("groundstation.connect=udpout:127.0.0.1:{port}")])
-        .args(["--set", &format!("groundstation.key_file={}", key_file.display())])
-        .kill_on_drop(true)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let out = tokio::time::timeout(Duration::from_secs(120), client.wait_with_output()).await.unwrap().unwrap();
-    let _ = daemon.start_kill();
-    let _ = daemon.wait().await;
-    let text = String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{text}");
-    assert!(text.contains("mavproxy session ok"), "{text}");
 }

@@ -11,17 +11,7 @@ use super::telemetry::{custom_mode, state_of_custom_mode};
 use crate::mission::{Command, State};
 
 /// Every mode, in `AVAILABLE_MODES.mode_index` order (from 1).
-pub const MODES: [State; 9] = [
-    State::Idle,
-    State::Start,
-    State::Departure,
-    State::Tracking,
-    State::Approach,
-    State::Landing,
-    State::Landed,
-    State::Lost,
-    State::Manual,
-];
+pub const MODES: [State; 9] = State::ALL;
 
 /// The standard mode a state amounts to, where one does.
 fn standard_mode(state: State) -> MavStandardMode {

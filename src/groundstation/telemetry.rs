@@ -78,18 +78,7 @@ pub fn custom_mode(state: State) -> u32 {
 
 /// The inverse of [`custom_mode`], for clients.
 pub fn state_of_custom_mode(mode: u32) -> Option<State> {
-    const ALL: [State; 9] = [
-        State::Idle,
-        State::Start,
-        State::Departure,
-        State::Tracking,
-        State::Approach,
-        State::Landing,
-        State::Landed,
-        State::Lost,
-        State::Manual,
-    ];
-    ALL.into_iter().find(|s| custom_mode(*s) == mode)
+    State::ALL.into_iter().find(|s| custom_mode(*s) == mode)
 }
 
 /// Pattern frame → local NED.

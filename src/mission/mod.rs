@@ -33,6 +33,19 @@ pub enum State {
 }
 
 impl State {
+    /// Every state, in the order of their mode numbers.
+    pub const ALL: [State; 9] = [
+        State::Idle,
+        State::Start,
+        State::Departure,
+        State::Tracking,
+        State::Approach,
+        State::Landing,
+        State::Landed,
+        State::Lost,
+        State::Manual,
+    ];
+
     pub fn name(self) -> &'static str {
         match self {
             State::Idle => "idle",
