@@ -61,6 +61,10 @@ fn safe_pose(servos: &mut dyn PanTilt, now_s: f64, when: &str) {
     }
 }
 
+/// The safe pose's pulses are held this long before the outputs are released: an SG90-class
+/// servo sweeps 180° in ~0.3 s, and released at once it would go limp where it was.
+const SAFE_POSE_SETTLE: Duration = Duration::from_millis(500);
+
 enum Runner {
     Thread(std::thread::JoinHandle<()>),
     Task(tokio::task::JoinHandle<()>),
@@ -92,6 +96,7 @@ impl ServoDriver {
                 pacer.wait();
             }
             safe_pose(servos.as_mut(), now(), "on shutdown");
+            std::thread::sleep(SAFE_POSE_SETTLE);
         })?;
         Ok(ServoDriver { shared, runner: Runner::Thread(join) })
     }
@@ -112,6 +117,7 @@ impl ServoDriver {
                 s.tick(servos.as_mut(), now());
             }
             safe_pose(servos.as_mut(), now(), "on shutdown");
+            tokio::time::sleep(SAFE_POSE_SETTLE).await;
         });
         ServoDriver { shared, runner: Runner::Task(task) }
     }
@@ -167,6 +173,26 @@ mod tests {
         fn safe_pose(&mut self, _now_s: f64) -> Result<(), ServoError> {
             Ok(())
         }
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn on_stop_the_safe_pose_is_held_before_the_outputs_are_released() {
+        use irland_hal::servo::mock::MockServos;
+        use irland_hal::servo::{ServoCalibration, ServoPanTilt};
+        let cal = ServoCalibration::default();
+        let mock = MockServos::new(cal, cal, 600.0, 0.0, 1);
+        let pair = ServoPanTilt::new((mock.output(0), cal), (mock.output(1), cal), mock.clone(), (0.0, 0.0));
+        let origin = tokio::time::Instant::now();
+        let driver = ServoDriver::spawn_task(Box::new(pair), 50.0, origin);
+        driver.command((0.8, 0.5));
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let t = origin.elapsed().as_secs_f64();
+        assert!(mock.true_angles(t).0 > 0.7, "following the command");
+        let asked = tokio::time::Instant::now();
+        driver.stop().await;
+        assert!(asked.elapsed() >= SAFE_POSE_SETTLE, "released only after the settle time");
+        let (pan, tilt) = mock.true_angles(origin.elapsed().as_secs_f64());
+        assert!(pan.abs() < 1e-6 && tilt.abs() < 1e-6, "at the safe pose: {pan} {tilt}");
     }
 
     #[test]
