@@ -143,6 +143,9 @@ pub struct ServoConfig {
     /// PWM channels (rppal: 0 = GPIO 12/18, 1 = GPIO 13/19; sysfs: pwmN).
     pub pan_channel: u32,
     pub tilt_channel: u32,
+    /// rppal: the pwmchip to use instead of the one rppal picks for the board (a Pi 5's
+    /// RP1 chip number depends on the kernel; `ls /sys/class/pwm`). None: rppal's choice.
+    pub rppal_pwmchip: Option<u8>,
     pub ads1115_i2c_path: PathBuf,
     pub rate_hz: f64,
     pub pan: ServoCalibrationConfig,
@@ -158,6 +161,7 @@ impl Default for ServoConfig {
             sysfs_chip: 0,
             pan_channel: 0,
             tilt_channel: 1,
+            rppal_pwmchip: None,
             ads1115_i2c_path: "/dev/i2c-1".into(),
             rate_hz: 50.0,
             pan: ServoCalibrationConfig::default(),

@@ -210,8 +210,9 @@ pub fn open(cfg: &Config, origin: Instant) -> Result<Opened, DeviceError> {
                 path: "rppal".into(),
                 source: e.into(),
             };
-            let pan = RppalPwm::open(cfg.servos.pan_channel as u8, neutral(&cfg.servos.pan)).map_err(err)?;
-            let tilt = RppalPwm::open(cfg.servos.tilt_channel as u8, neutral(&cfg.servos.tilt)).map_err(err)?;
+            let chip = cfg.servos.rppal_pwmchip;
+            let pan = RppalPwm::open(chip, cfg.servos.pan_channel as u8, neutral(&cfg.servos.pan)).map_err(err)?;
+            let tilt = RppalPwm::open(chip, cfg.servos.tilt_channel as u8, neutral(&cfg.servos.tilt)).map_err(err)?;
             ServoDriver::spawn_thread(servo_pair(cfg, pan, tilt, fb), cfg.servos.rate_hz, origin.into_std())?
         }
     };

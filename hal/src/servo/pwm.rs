@@ -34,7 +34,8 @@ impl SysfsPwm {
             }
         }
         let mut pwm = SysfsPwm { dir, name };
-        pwm.write("period", SERVO_PERIOD.as_nanos() as u64)?;
+        // A fresh export belongs to root until udev's rule hands it to the gpio group.
+        retry_while_denied(UDEV_PERMISSION_WAIT, || pwm.write("period", SERVO_PERIOD.as_nanos() as u64))?;
         Ok(pwm)
     }
 
@@ -55,14 +56,46 @@ impl PwmOutput for SysfsPwm {
     }
 }
 
+/// How long a freshly exported channel may stay unwritable before udev fixes it.
+const UDEV_PERMISSION_WAIT: Duration = Duration::from_secs(2);
+
+/// Runs `op` until it succeeds or fails with anything but a permission error, retrying
+/// every 20 ms for at most `wait`.
+fn retry_while_denied(wait: Duration, mut op: impl FnMut() -> Result<(), ServoError>) -> Result<(), ServoError> {
+    let start = std::time::Instant::now();
+    loop {
+        match op() {
+            Err(ServoError::Pwm { source, .. })
+                if source.kind() == std::io::ErrorKind::PermissionDenied && start.elapsed() < wait =>
+            {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            r => return r,
+        }
+    }
+}
+
 /// Hardware PWM on a Raspberry Pi through rppal (GPIO 12/18 = PWM0, 13/19 = PWM1).
 pub struct RppalPwm {
     pwm: rppal::pwm::Pwm,
 }
 
 impl RppalPwm {
-    /// Opens hardware PWM `channel` at the pulse `initial`.
-    pub fn open(channel: u8, initial: Duration) -> Result<Self, ServoError> {
+    /// Opens hardware PWM `channel` at the pulse `initial`; `pwmchip` names the chip where
+    /// rppal's choice for the board is wrong (a Pi 5 on some kernels).
+    pub fn open(pwmchip: Option<u8>, channel: u8, initial: Duration) -> Result<Self, ServoError> {
+        let fail = |e: rppal::pwm::Error| ServoError::Pwm {
+            channel: format!("rppal pwmchip{} pwm{channel}", pwmchip.map_or("(board)".into(), |c| c.to_string())),
+            source: std::io::Error::other(e),
+        };
+        if let Some(chip) = pwmchip {
+            let pwm = rppal::pwm::Pwm::with_pwmchip(chip, channel).map_err(fail)?;
+            pwm.set_period(SERVO_PERIOD).map_err(fail)?;
+            pwm.set_pulse_width(initial).map_err(fail)?;
+            pwm.set_polarity(rppal::pwm::Polarity::Normal).map_err(fail)?;
+            pwm.enable().map_err(fail)?;
+            return Ok(RppalPwm { pwm });
+        }
         let ch = match channel {
             0 => rppal::pwm::Channel::Pwm0,
             1 => rppal::pwm::Channel::Pwm1,
@@ -113,6 +146,37 @@ mod tests {
         assert_eq!(fs::read_to_string(chan.join("enable")).unwrap(), "1");
         p.disable().unwrap();
         assert_eq!(fs::read_to_string(chan.join("enable")).unwrap(), "0");
+    }
+
+    #[test]
+    fn a_permission_error_is_waited_out_for_udev_and_then_reported() {
+        let denied =
+            || ServoError::Pwm { channel: "pwm0/period".into(), source: std::io::ErrorKind::PermissionDenied.into() };
+        let mut tries = 0;
+        let r = retry_while_denied(Duration::from_secs(1), || {
+            tries += 1;
+            if tries < 4 {
+                Err(denied())
+            } else {
+                Ok(())
+            }
+        });
+        assert!(r.is_ok() && tries == 4, "udev fixed it on the fourth try");
+        let start = std::time::Instant::now();
+        let r = retry_while_denied(Duration::from_millis(100), || Err(denied()));
+        assert!(matches!(r, Err(ServoError::Pwm { .. })) && start.elapsed() >= Duration::from_millis(100));
+        let mut tries = 0;
+        let r = retry_while_denied(Duration::from_secs(1), || {
+            tries += 1;
+            Err(ServoError::Pwm { channel: "x".into(), source: std::io::ErrorKind::NotFound.into() })
+        });
+        assert!(r.is_err() && tries == 1, "other errors are not retried");
+    }
+
+    #[test]
+    fn an_rppal_chip_override_that_does_not_exist_is_named_in_the_error() {
+        let e = RppalPwm::open(Some(97), 0, Duration::from_micros(1500)).err().expect("no pwmchip97 here");
+        assert!(e.to_string().contains("pwmchip97"), "{e}");
     }
 
     #[test]
