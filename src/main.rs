@@ -21,8 +21,9 @@ fn main() -> std::process::ExitCode {
         Command::Plot(a) => irland::cli::plot::run(a),
         Command::Hil(a) => irland::cli::hil::run(a),
         Command::Gcs(a) => irland::cli::gcs::gcs(a),
-        // Its exit code says more than success or failure.
+        // Their exit codes say more than success or failure.
         Command::Replay(a) => return irland::cli::replay::run(a),
+        Command::Doctor(a) => return irland::cli::doctor::doctor(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -267,3 +267,80 @@ fn plot_draws_the_figure_from_a_simulated_and_a_recorded_log() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains(".svg or .png"));
 }
+
+#[test]
+fn doctor_on_a_machine_without_the_devices_names_every_problem_and_fails() {
+    let root = tempfile::tempdir().unwrap();
+    let out = irland().args(["doctor", "--config", "config/irland.toml", "--root"]).arg(root.path()).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(1), "{text}");
+    for path in ["/dev/i2c-1", "pwmchip0", "/dev/ttyAMA0", "/var/lib/irland"] {
+        assert!(text.contains(path), "{path} named: {text}");
+    }
+    assert!(text.lines().filter(|l| l.starts_with("PROBLEM")).count() >= 8, "{text}");
+    assert!(!text.contains("ok "), "nothing passes on an empty root: {text}");
+    let bad = irland().args(["doctor", "--config", "no-such.toml"]).output().unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn doctor_passes_a_prepared_board_and_finds_the_autopilot_on_its_port() {
+    use irland_hal::asctec::emulator::{serve, EmulatorConfig, EmulatorCore};
+    use std::os::unix::fs::PermissionsExt;
+    let root = tempfile::tempdir().unwrap();
+    let r = root.path();
+    let mkfile = |p: &str, text: &str| {
+        let p = r.join(p.trim_start_matches('/'));
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    // The autopilot emulator behind a pseudo-terminal, the port named through the root.
+    let (mut master, slave) = tokio_serial::SerialStream::pair().unwrap();
+    let slave_path = tokio_serial::SerialPort::name(&slave).unwrap();
+    drop(slave);
+    let core = std::sync::Arc::new(std::sync::Mutex::new(EmulatorCore::new(EmulatorConfig::default(), 1)));
+    tokio::spawn(async move {
+        // Reads fail while nobody has the slave open: keep the master (and the pty) alive.
+        loop {
+            let _ = serve(&mut master, core.clone(), tokio::time::Instant::now()).await;
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    });
+    std::fs::create_dir_all(r.join("dev")).unwrap();
+    std::os::unix::fs::symlink(&slave_path, r.join("dev/ttyAMA0")).unwrap();
+    assert!(r.join("dev/ttyAMA0").exists(), "{slave_path}");
+    mkfile("/sys/class/pwm/pwmchip0/npwm", "2\n");
+    mkfile("/sys/class/pwm/pwmchip0/export", "");
+    mkfile("/etc/passwd", "root:x:0:0::/root:/bin/sh\nirland:x:998:998::/nonexistent:/usr/sbin/nologin\n");
+    mkfile("/etc/group", "dialout:x:20:irland\ngpio:x:997:irland\ni2c:x:996:pi,irland\n");
+    mkfile("/etc/systemd/system/irland.service", "[Unit]\n");
+    mkfile("/etc/systemd/system/multi-user.target.wants/irland.service", "[Unit]\n");
+    std::fs::create_dir_all(r.join("var/lib/irland")).unwrap();
+    let key = mkfile("/etc/irland/mavlink.key", &"ab".repeat(32));
+    std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o640)).unwrap();
+    let cfg = r.join("irland.toml");
+    // The shipped config without the I²C devices (no bus on this machine), with the key.
+    let shipped = std::fs::read_to_string("config/irland.toml").unwrap();
+    let text = shipped
+        .replace("backend = \"pixart\"", "backend = \"sim\"")
+        .replace("feedback = \"ads1115\"", "feedback = \"model\"")
+        .replace("# key_file = \"/etc/irland/mavlink.key\"", "key_file = \"/etc/irland/mavlink.key\"");
+    std::fs::write(&cfg, text).unwrap();
+    let run = |cfg: &std::path::Path| {
+        let out = irland().arg("doctor").arg("--config").arg(cfg).arg("--root").arg(r).output().unwrap();
+        (out.status.code(), String::from_utf8_lossy(&out.stdout).to_string())
+    };
+    // The emulator task keeps answering while this thread waits for the child.
+    let (code, text) = tokio::task::block_in_place(|| run(&cfg));
+    assert_eq!(code, Some(0), "{text}");
+    assert!(text.contains("ok       autopilot answers a poll at 57600 baud"), "{text}");
+    assert!(text.contains("ok       irland in group gpio"), "{text}");
+    // A world-readable key and a missing group membership are named with their fix.
+    std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o644)).unwrap();
+    mkfile("/etc/group", "dialout:x:20:\ngpio:x:997:irland\n");
+    let (code, text) = tokio::task::block_in_place(|| run(&cfg));
+    assert_eq!(code, Some(1), "{text}");
+    assert!(text.contains("sudo chmod 0640 /etc/irland/mavlink.key"), "{text}");
+    assert!(text.contains("sudo usermod -aG dialout irland"), "{text}");
+}

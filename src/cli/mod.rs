@@ -1,6 +1,7 @@
 //! The command-line interface: one module per subcommand; `main.rs` only parses and
 //! dispatches.
 
+pub mod doctor;
 pub mod estimate;
 pub mod gcs;
 pub mod hil;
@@ -28,6 +29,9 @@ pub enum Command {
     Run(run::RunArgs),
     /// Validate a config file.
     CheckConfig(run::CheckConfigArgs),
+    /// Check what the board provides for the config (devices, permissions, the unit, the
+    /// user); one line per check with the fix; exit 0 only when nothing is missing.
+    Doctor(doctor::DoctorArgs),
     /// Monte-Carlo flights in simulated time.
     Sim(sim::SimArgs),
     /// Run the pose estimator over recorded raw frames.
