@@ -213,7 +213,7 @@ impl Default for AutopilotConfig {
     fn default() -> Self {
         AutopilotConfig {
             backend: AutopilotBackend::Sim,
-            port: "/dev/serial0".into(),
+            port: "/dev/ttyAMA0".into(),
             baud: 57600,
             command_rate_hz: 50.0,
             max_command_rate_hz: 250.0,

@@ -81,7 +81,7 @@ pub enum Command {
     Approach,
     /// Back to tracking from departure, approach or landing (above the blind cut-off).
     Abort,
-    /// Motors off now, wherever the UAV is.
+    /// Motors off on the deck; in the air the vehicle is released to the RC pilot instead.
     Disarm,
     /// Stay at the tracking position: like `Abort`, and the automatic approach waits for
     /// an `Approach` command.
