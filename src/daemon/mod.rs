@@ -98,7 +98,11 @@ impl ControlTask {
                 None => CameraInput::Missing,
             };
             let tel = self.dev.autopilot.telemetry();
-            let servo = self.dev.servos.measured();
+            // The mount angles at the frame's sample time, not at the last servo tick.
+            let servo = match camera {
+                CameraInput::Frame(f) => self.dev.servos.measured_at(f.t_sample_s),
+                _ => self.dev.servos.measured(),
+            };
             let mut requests = Vec::new();
             if let Some(link) = self.gcs.as_mut() {
                 while let Ok(req) = link.to_control.try_recv() {

@@ -13,6 +13,8 @@ use irland_hal::servo::{AngleFeedback, PanTilt, ServoAngles};
 struct Shared {
     command: Mutex<(f64, f64)>,
     measured: Mutex<ServoAngles>,
+    /// The reading before `measured`, to interpolate between the two.
+    previous: Mutex<ServoAngles>,
     stop: AtomicBool,
     errors: AtomicU64,
     /// Takes over from the last good reading when the feedback fails: a stale angle kept
@@ -25,6 +27,7 @@ impl Default for Shared {
         Shared {
             command: Mutex::default(),
             measured: Mutex::default(),
+            previous: Mutex::default(),
             stop: AtomicBool::default(),
             errors: AtomicU64::default(),
             model: Mutex::new(ModelFeedback::new(0.015)),
@@ -51,7 +54,26 @@ impl Shared {
                 ServoAngles { t_sample_s: now_s, pan_rad, tilt_rad }
             }
         };
-        *self.measured.lock().unwrap_or_else(|p| p.into_inner()) = measured;
+        let mut latest = self.measured.lock().unwrap_or_else(|p| p.into_inner());
+        *self.previous.lock().unwrap_or_else(|p| p.into_inner()) = *latest;
+        *latest = measured;
+    }
+}
+
+/// The angles at `t_s` from two readings: interpolated between them, extrapolated at most
+/// one reading interval beyond the newer (the servo tick is 20 ms, a camera frame 4 ms:
+/// without this the mount angle used for a frame could be up to a tick old).
+fn angles_at(previous: ServoAngles, latest: ServoAngles, t_s: f64) -> ServoAngles {
+    let dt = latest.t_sample_s - previous.t_sample_s;
+    if dt.is_nan() || dt <= 1e-6 {
+        return latest;
+    }
+    let f = ((t_s - previous.t_sample_s) / dt).clamp(0.0, 2.0);
+    let lerp = |a: f64, b: f64| a + (b - a) * f;
+    ServoAngles {
+        t_sample_s: t_s,
+        pan_rad: lerp(previous.pan_rad, latest.pan_rad),
+        tilt_rad: lerp(previous.tilt_rad, latest.tilt_rad),
     }
 }
 
@@ -130,6 +152,12 @@ impl ServoDriver {
         *self.shared.measured.lock().unwrap_or_else(|p| p.into_inner())
     }
 
+    /// The angles at `t_s` (a camera frame's sample time), from the last two readings.
+    pub fn measured_at(&self, t_s: f64) -> ServoAngles {
+        let previous = *self.shared.previous.lock().unwrap_or_else(|p| p.into_inner());
+        angles_at(previous, self.measured(), t_s)
+    }
+
     /// Write or read errors so far.
     pub fn errors(&self) -> u64 {
         self.shared.errors.load(Ordering::Relaxed)
@@ -193,6 +221,18 @@ mod tests {
         assert!(asked.elapsed() >= SAFE_POSE_SETTLE, "released only after the settle time");
         let (pan, tilt) = mock.true_angles(origin.elapsed().as_secs_f64());
         assert!(pan.abs() < 1e-6 && tilt.abs() < 1e-6, "at the safe pose: {pan} {tilt}");
+    }
+
+    #[test]
+    fn frame_times_get_interpolated_angles_and_extrapolation_is_bounded() {
+        let a = ServoAngles { t_sample_s: 1.00, pan_rad: 0.10, tilt_rad: 0.0 };
+        let b = ServoAngles { t_sample_s: 1.02, pan_rad: 0.20, tilt_rad: -0.2 };
+        let at = |t| angles_at(a, b, t);
+        assert!((at(1.01).pan_rad - 0.15).abs() < 1e-12 && (at(1.01).tilt_rad + 0.1).abs() < 1e-12);
+        assert!((at(1.03).pan_rad - 0.25).abs() < 1e-12, "a frame after the last reading");
+        assert!((at(1.50).pan_rad - 0.30).abs() < 1e-12, "at most one interval ahead");
+        assert_eq!(at(0.90).pan_rad, 0.10, "never before the older reading");
+        assert_eq!(angles_at(b, b, 1.1), b, "one reading: as it is");
     }
 
     #[test]
