@@ -300,8 +300,8 @@ impl AutopilotWatch {
         }
         self.gesture_attempts_failed = tel.gesture_attempts_failed;
         if let Some(c) = tel.chksum_error {
-            if self.chksum_error.is_some_and(|old| c != old) {
-                self.chksum_errors += u64::from(c.wrapping_sub(self.chksum_error.unwrap_or(c)));
+            if let Some(old) = self.chksum_error.filter(|&old| old != c) {
+                self.chksum_errors += u64::from(c.wrapping_sub(old));
                 if self.last_chksum_report_s.is_none_or(|t| now_s - t >= AUTOPILOT_REPORT_EVERY_S) {
                     self.last_chksum_report_s = Some(now_s);
                     let n = self.chksum_errors;

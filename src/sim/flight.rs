@@ -117,7 +117,7 @@ fn audit(world: &World, devices: &super::world::Devices, motors_were_on: &mut bo
     if airborne && *motors_were_on && !sticks.motors_on {
         audit.motor_stops_in_air += 1;
     }
-    if airborne && sticks.motors_on && sticks.serial_thrust && (sticks.thrust as f64) < 0.5 * world.hover_stick() {
+    if airborne && sticks.motors_on && sticks.serial_thrust && (sticks.thrust as f64) < 0.5 * world.quad.hover_stick() {
         audit.thrust_cut_steps_in_air += 1;
     }
     *motors_were_on = sticks.motors_on;

@@ -167,6 +167,12 @@ impl Quad {
         self.params.mass_kg * GRAVITY_MPS2
     }
 
+    /// The thrust stick (0…4095) that hovers this vehicle on its battery now: thrust grows
+    /// with the square of the command and of the voltage.
+    pub fn hover_stick(&self) -> f64 {
+        (self.weight_n() / self.params.max_thrust_n).sqrt() * self.battery.full_v / self.battery_v.max(1.0) * 4095.0
+    }
+
     /// Body (FRD) → world rotation.
     pub fn world_from_body(&self) -> Matrix3<f64> {
         body_from_pattern(self.heading_rad - std::f64::consts::PI, self.roll_rad, self.pitch_rad).transpose()
@@ -242,8 +248,7 @@ mod tests {
     use super::*;
 
     fn hover_stick(q: &Quad) -> i16 {
-        let frac = (q.weight_n() / q.params.max_thrust_n).sqrt() * q.battery.full_v / q.battery_v;
-        (frac * 4095.0).round() as i16
+        q.hover_stick().round() as i16
     }
 
     #[test]

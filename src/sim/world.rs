@@ -148,13 +148,8 @@ impl World {
             blob_dropout_rate: scenario.camera.blob_dropout_rate,
             ..IrSensorParams::default()
         });
-        let rc_thrust = if scenario.world.rc_pilot_holds_hover {
-            // The stick that hovers this vehicle on its battery at take-off.
-            let frac = (quad.weight_n() / quad_params.max_thrust_n).sqrt() * params.battery.full_v / quad.battery_v;
-            (frac * 4095.0).round() as i16
-        } else {
-            0
-        };
+        // The pilot's stick: what hovers this vehicle on its battery at take-off.
+        let rc_thrust = if scenario.world.rc_pilot_holds_hover { quad.hover_stick().round() as i16 } else { 0 };
         let emulator = EmulatorConfig {
             rc_thrust,
             gesture_firmware: scenario.world.gesture_firmware.into(),
@@ -198,13 +193,6 @@ impl World {
 
     pub fn on_deck(&self) -> bool {
         self.attached.is_some()
-    }
-
-    /// The thrust stick that hovers the vehicle now (its mass, its battery).
-    pub fn hover_stick(&self) -> f64 {
-        let frac = (self.quad.weight_n() / self.quad.params.max_thrust_n).sqrt() * self.params.battery.full_v
-            / self.quad.battery_v.max(1.0);
-        frac * 4095.0
     }
 
     /// The skids are clear of every surface by more than `margin_m` (airborne: a motor
