@@ -14,4 +14,17 @@ for f in config/scenarios/*.toml; do
   n=$(basename "$f" .toml)
   ./target/release/irland sim --scenario "$f" --flights 100 --json "$out/$n.json" 2>/dev/null > "$out/$n.txt"
 done
+# The ideal world (today's debugging world: nominal truth, white noise) and what each part
+# of the realistic world costs the refined stack on rotate-cw (that part held nominal).
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+for s in circle-cw rotate-cw; do
+  motion=$([ "$s" = rotate-cw ] && echo rotate || echo circle)
+  printf 'name = "%s-ideal"\n[carrier]\nmotion = "%s"\n[world]\nmodel = "ideal"\n' "$s" "$motion" > "$tmp/$s-ideal.toml"
+  ./target/release/irland sim --scenario "$tmp/$s-ideal.toml" --flights 200 --json "$out/$s-ideal.json" 2>/dev/null > "$out/$s-ideal.txt"
+done
+for part in start carrier mass attitude trim imu camera mount pixel latency sway reflections downwash ground_torque; do
+  printf 'name = "rotate-cw-without-%s"\n[carrier]\nmotion = "rotate"\n[world.nominal]\n%s = true\n' "$part" "$part" > "$tmp/$part.toml"
+  ./target/release/irland sim --scenario "$tmp/$part.toml" --flights 100 --json "$out/ablation-$part.json" 2>/dev/null > /dev/null
+done
 grep -h "success" "$out"/*.txt

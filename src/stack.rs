@@ -12,6 +12,7 @@ use crate::control::pan_tilt::{PanTiltConfig, PanTiltController};
 use crate::control::safety::{CommandClamp, SafetyConfig};
 use crate::control::{ControlConfig, ControlInput, FlightController};
 use crate::estimate::motion::{frame_acceleration, MotionFilter, MotionFilterConfig, MotionState, TurnRateFilter};
+use crate::estimate::noise::NoiseScale;
 use crate::estimate::{Estimate, EstimateError, Estimator, EstimatorConfig, Observation};
 use crate::invalid::InvalidValue;
 use crate::mission::{
@@ -114,6 +115,8 @@ const STALE_ESTIMATE_S: f64 = 0.08;
 pub struct FlightStack {
     cfg: StackConfig,
     estimator: Estimator,
+    /// How much noisier than configured the frames are (model error included).
+    noise: NoiseScale,
     motion: MotionFilter,
     mission: Mission,
     controller: FlightController,
@@ -128,6 +131,7 @@ impl FlightStack {
     pub fn new(cfg: StackConfig) -> Self {
         FlightStack {
             estimator: Estimator::new(cfg.estimator),
+            noise: NoiseScale::default(),
             motion: MotionFilter::new(cfg.motion),
             mission: Mission::new(cfg.mission),
             controller: FlightController::new(cfg.control),
@@ -193,7 +197,14 @@ impl FlightStack {
             attitude_rad: frame.attitude_rad,
             ..Observation::from_slots(frame.slots)
         };
-        let estimate = self.estimator.estimate(&obs);
+        let estimate = self.estimator.estimate_with_noise(&obs, self.noise.factor());
+        if !frame.repeated {
+            match &estimate {
+                Ok(e) => self.noise.observe(e.chi2, e.chi2_dof),
+                Err(EstimateError::Outlier { chi2, dof }) => self.noise.observe(*chi2, *dof),
+                Err(_) => {}
+            }
+        }
         let mut accel = self.own_accel(frame.attitude_rad);
         if self.cfg.control.feed_forward {
             if let Some(m) = self.motion.predict_to(frame.t_sample_s, accel) {

@@ -63,7 +63,7 @@ struct Run {
 
 fn run_refined(sigma_px: f64, seed: u64) -> Run {
     let cases = cases(seed);
-    let cfg = EstimatorConfig { pixel_sigma_px: sigma_px, ..EstimatorConfig::default() };
+    let cfg = EstimatorConfig { pixel_sigma_px: sigma_px, ..centre_config() };
     let est = Estimator::new(cfg);
     let sigma_eff = (sigma_px * sigma_px + 1.0 / 12.0).sqrt();
     let sigma_norm = sigma_eff / cfg.camera.focal_px;
@@ -129,7 +129,7 @@ fn refined_reaches_the_ml_optimum_at_one_and_a_half_pixels() {
 #[test]
 fn paper_method_is_within_five_percent_median() {
     let cases = cases(11);
-    let est = Estimator::new(EstimatorConfig { method: Method::Paper, ..EstimatorConfig::default() });
+    let est = Estimator::new(EstimatorConfig { method: Method::Paper, ..centre_config() });
     let mut rng = ChaCha8Rng::seed_from_u64(12);
     let mut errs = Vec::new();
     let mut rejected = 0;
@@ -148,7 +148,7 @@ fn paper_method_is_within_five_percent_median() {
 #[test]
 fn reflections_are_flagged() {
     let cases = cases(21);
-    let est = Estimator::new(EstimatorConfig::default());
+    let est = Estimator::new(centre_config());
     let mut rng = ChaCha8Rng::seed_from_u64(22);
     let (mut flagged, mut bad_valid, mut clean_rejected) = (0, 0, 0);
     use rand::RngExt;
@@ -188,7 +188,7 @@ fn reflections_are_flagged() {
 #[test]
 fn three_blobs_with_the_imu_prior_are_rejected_or_within_ten_percent() {
     let cases = cases(31);
-    let est = Estimator::new(EstimatorConfig::default());
+    let est = Estimator::new(centre_config());
     let mut rng = ChaCha8Rng::seed_from_u64(32);
     let (mut accepted, mut beyond) = (0, 0);
     use rand::RngExt;
@@ -224,4 +224,75 @@ fn down_to_roll_pitch(down: &Vector3<f64>) -> (f64, f64) {
     let check = camera_down_vector(roll, pitch, 0.0, 0.0);
     assert!((check - down).norm() < 1e-9, "{check:?} vs {down:?}");
     (pitch, roll)
+}
+
+/// Frames from a sensor noisier than configured, with reflections among them: the stack's
+/// [`NoiseScale`] finds the noise, so clean frames pass and reflections are still caught.
+#[test]
+fn an_unknown_pixel_noise_is_found_online_and_reflections_are_still_rejected() {
+    use irland::estimate::noise::NoiseScale;
+    use rand::RngExt;
+    let cases = cases(41);
+    let est = Estimator::new(centre_config());
+    for sigma_px in [0.5, 1.0, 1.5, 2.0] {
+        let mut rng = ChaCha8Rng::seed_from_u64(42);
+        let mut scale = NoiseScale::default();
+        let (mut clean, mut clean_rejected, mut fixed_rejected) = (0, 0, 0);
+        let (mut reflections, mut flagged, mut gross) = (0, 0, 0);
+        for (i, c) in cases.iter().cycle().take(3 * CASES).enumerate() {
+            let mut slots = c.frame(sigma_px, &mut rng);
+            let reflection = rng.random_bool(0.05);
+            if reflection {
+                let spot = loop {
+                    let p = Vector2::new(rng.random_range(0.0..1023.0), rng.random_range(0.0..767.0));
+                    if c.ideal_px.iter().all(|q| (q - p).norm() > 40.0) {
+                        break p;
+                    }
+                };
+                let victim = rng.random_range(0..4);
+                slots[victim] = Some(irland_hal::camera::Blob { u_px: spot.x as u16, v_px: spot.y as u16, size: 3 });
+            }
+            let obs = Observation::from_slots(slots);
+            let r = est.estimate_with_noise(&obs, scale.factor());
+            match &r {
+                Ok(e) => scale.observe(e.chi2, e.chi2_dof),
+                Err(irland::estimate::EstimateError::Outlier { chi2, dof }) => scale.observe(*chi2, *dof),
+                Err(_) => {}
+            }
+            // The first pass over the cases is the warm-up.
+            if i < CASES {
+                continue;
+            }
+            if reflection {
+                reflections += 1;
+                match r {
+                    Err(_) => flagged += 1,
+                    Ok(e) if (e.position_m - c.centre_m).norm() > 0.2 * c.centre_m.norm() => gross += 1,
+                    Ok(_) => {}
+                }
+            } else {
+                clean += 1;
+                clean_rejected += r.is_err() as u32;
+                fixed_rejected += est.estimate(&obs).is_err() as u32;
+            }
+        }
+        let pct = |n: u32, of: u32| 100.0 * n as f64 / of.max(1) as f64;
+        println!(
+            "σ {sigma_px} px (configured 0.5): factor {:.2}, clean rejected {:.2} % (fixed σ: {:.1} %), \
+             reflections flagged {:.1} %, gross {:.2} %",
+            scale.factor(),
+            pct(clean_rejected, clean),
+            pct(fixed_rejected, clean),
+            pct(flagged, reflections),
+            pct(gross, clean + reflections)
+        );
+        assert!(pct(clean_rejected, clean) <= 2.0, "σ {sigma_px}: {clean_rejected}/{clean} clean frames rejected");
+        assert!(pct(flagged, reflections) >= 90.0, "σ {sigma_px}: {flagged}/{reflections} reflections flagged");
+        assert!(pct(gross, clean + reflections) <= 0.5, "σ {sigma_px}: {gross} gross errors");
+    }
+}
+
+/// The synthetic truths are camera centres: estimate those, not the pan/tilt axes.
+fn centre_config() -> EstimatorConfig {
+    EstimatorConfig { camera_ahead_of_axes_m: 0.0, ..Default::default() }
 }

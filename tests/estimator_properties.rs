@@ -27,10 +27,10 @@ proptest! {
     #[test]
     fn noise_free_frames_recover_the_pose_in_any_slot_order(seed in 0u64..100_000, order in permutation()) {
         if let Some((obs, centre)) = exact_observation(seed, order) {
-            let e = Estimator::new(EstimatorConfig::default()).estimate(&obs).expect("exact frames are valid");
+            let e = Estimator::new(centre_config()).estimate(&obs).expect("exact frames are valid");
             prop_assert!((e.position_m - centre).norm() < 1e-4, "error {} m", (e.position_m - centre).norm());
             let (reordered, _) = exact_observation(seed, [0, 1, 2, 3]).unwrap();
-            let again = Estimator::new(EstimatorConfig::default()).estimate(&reordered).unwrap();
+            let again = Estimator::new(centre_config()).estimate(&reordered).unwrap();
             prop_assert!((again.position_m - e.position_m).norm() < 1e-9);
         }
     }
@@ -49,7 +49,7 @@ proptest! {
             spots[nan_slot] = Some(Spot { u_px: f64::NAN, v_px: 1.0 });
         }
         let obs = Observation { spots, attitude_rad: Some((0.0, 0.1)), ..Observation::default() };
-        if let Ok(e) = Estimator::new(EstimatorConfig { method, ..EstimatorConfig::default() }).estimate(&obs) {
+        if let Ok(e) = Estimator::new(EstimatorConfig { method, ..centre_config() }).estimate(&obs) {
             prop_assert!(e.position_m.iter().all(|v| v.is_finite()) && e.yaw_rad.is_finite());
             prop_assert!(e.confidence >= 50.0);
         }
@@ -58,7 +58,7 @@ proptest! {
 
 #[test]
 fn degenerate_geometry_is_an_error() {
-    let est = Estimator::new(EstimatorConfig::default());
+    let est = Estimator::new(centre_config());
     let s = |u: f64, v: f64| Some(Spot { u_px: u, v_px: v });
     let collinear = Observation {
         spots: [s(100.0, 300.0), s(200.0, 300.0), s(300.0, 300.0), s(400.0, 300.0)],
@@ -91,7 +91,7 @@ fn the_per_frame_path_does_not_allocate() {
         }
     }
     for method in [Method::Refined, Method::Paper] {
-        let est = Estimator::new(EstimatorConfig { method, ..EstimatorConfig::default() });
+        let est = Estimator::new(EstimatorConfig { method, ..centre_config() });
         let mut valid = 0;
         let info = allocation_counter::measure(|| {
             for f in &frames {
@@ -169,4 +169,9 @@ fn the_control_loop_step_allocates_only_on_state_changes() {
     }
     assert!(quiet_steps > 2900);
     assert!(transition_allocations > 0, "the counter counts: a state change's reason is allocated");
+}
+
+/// The synthetic truths are camera centres: estimate those, not the pan/tilt axes.
+fn centre_config() -> EstimatorConfig {
+    EstimatorConfig { camera_ahead_of_axes_m: 0.0, ..Default::default() }
 }

@@ -90,16 +90,33 @@ fn camera_brown_out_is_recovered_whatever_the_sensor_reads() {
     }
 }
 
+/// A blind spell in tracking over `seeds` flights, each in its own drawn world: every
+/// flight ends safely (landed, or released to the pilot with an alarm, the no-drop rule
+/// kept) and most recover. Returns the flights that landed.
+fn blind_spell_ends_safely(s: &Scenario, seeds: std::ops::Range<u64>, min_landed: usize) -> Vec<FlightResult> {
+    let flights: Vec<FlightResult> = seeds.map(|seed| fly(s, seed)).collect();
+    for r in &flights {
+        assert_no_drop(r);
+        if !r.success {
+            let t = r.transitions.last().expect("transitions");
+            assert!(t.to == State::Manual && t.alarm, "seed {}: {:?}\n{:#?}", r.seed, r.failure, reasons(r));
+        }
+    }
+    let landed: Vec<FlightResult> = flights.into_iter().filter(|r| r.success).collect();
+    assert!(landed.len() >= min_landed, "{} landed", landed.len());
+    landed
+}
+
 #[test]
 fn a_stuck_camera_is_a_lost_pattern_held_until_it_moves_again() {
     let s = scenario("circle-cw", |s| {
         s.faults.camera_stuck_at_s = IN_TRACKING_S;
         s.faults.camera_stuck_s = 2.0;
     });
-    let r = fly(&s, 5);
-    assert_landed(&r);
-    let lost = r.transitions.iter().find(|t| t.to == State::Lost).expect("lost");
-    assert!(lost.at_s - IN_TRACKING_S < 1.0, "{lost:?}");
+    for r in blind_spell_ends_safely(&s, 1..11, 6) {
+        let lost = r.transitions.iter().find(|t| t.to == State::Lost).expect("lost");
+        assert!(lost.at_s - IN_TRACKING_S < 1.0, "{lost:?}");
+    }
 }
 
 #[test]
@@ -108,9 +125,9 @@ fn an_i2c_nack_storm_is_coasted_and_recovered() {
         s.faults.i2c_nack_at_s = IN_TRACKING_S;
         s.faults.i2c_nack_s = 1.5;
     });
-    let r = fly(&s, 6);
-    assert_landed(&r);
-    assert!(reasons(&r).iter().any(|t| t.contains("pattern reacquired")), "{:#?}", reasons(&r));
+    for r in blind_spell_ends_safely(&s, 1..11, 7) {
+        assert!(reasons(&r).iter().any(|t| t.contains("pattern reacquired")), "{:#?}", reasons(&r));
+    }
 }
 
 #[test]

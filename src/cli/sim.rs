@@ -38,7 +38,6 @@ pub fn run(args: &SimArgs) -> anyhow::Result<()> {
     }
     let mut cfg = Config::default();
     cfg.estimator.method = args.estimator;
-    cfg.estimator.pixel_sigma_px = scenario.camera.pixel_noise_px.max(0.3);
     if args.estimator == Method::Paper {
         cfg.control = ControlConfig::paper();
     }

@@ -173,8 +173,7 @@ pub fn open(cfg: &Config, origin: Instant) -> Result<Opened, DeviceError> {
             path: cfg.sim.scenario.clone(),
             source: e.into(),
         })?;
-        let (world, devices) =
-            World::new(&scenario, WorldParams::default(), cfg.estimator.camera, cfg.mission, cfg.sim.seed);
+        let (world, devices) = World::new(&scenario, WorldParams::default(), cfg.sim.seed);
         Some((world, devices))
     } else {
         None

@@ -13,6 +13,7 @@
 pub mod geometry;
 pub mod identify;
 pub mod motion;
+pub mod noise;
 pub mod p3p;
 pub mod paper;
 pub mod refine;
@@ -67,6 +68,9 @@ impl std::str::FromStr for Method {
 pub struct EstimatorConfig {
     pub method: Method,
     pub camera: CameraModel,
+    /// The camera's optical centre sits this far ahead of the pan/tilt axes (along its
+    /// view); estimates are of the axes' intersection, the body's reference point.
+    pub camera_ahead_of_axes_m: f64,
     /// Pixel noise of the sensor before its integer rounding, 1σ.
     pub pixel_sigma_px: f64,
     /// 1σ of the gravity direction from IMU and servos.
@@ -85,6 +89,7 @@ impl Default for EstimatorConfig {
         EstimatorConfig {
             method: Method::Refined,
             camera: CameraModel::default(),
+            camera_ahead_of_axes_m: 0.025,
             pixel_sigma_px: 0.5,
             prior_sigma_deg: 2.0,
             max_chi2: 25.0,
@@ -125,6 +130,10 @@ pub struct Estimate {
     pub position_std_m: Vector3<f64>,
     /// RMS reprojection residual, pixels.
     pub residual_px: f64,
+    /// χ² of the fit at the pixel σ it was made with, and its degrees of freedom
+    /// (NaN and 0 for the paper's closed form).
+    pub chi2: f64,
+    pub chi2_dof: u32,
     /// The paper's confidence value (100 = perfect).
     pub confidence: f64,
     /// Number of spots used.
@@ -143,7 +152,7 @@ pub enum EstimateError {
     #[error("no pose fits the spots")]
     NoSolution,
     #[error("residuals too large (χ² = {chi2:.1}): a spot is not where an LED could be")]
-    Outlier { chi2: f64 },
+    Outlier { chi2: f64, dof: u32 },
     #[error("confidence {0:.0} below the threshold")]
     LowConfidence(f64),
     #[error("distance {0:.2} m outside the operating range")]
@@ -162,8 +171,9 @@ const THREE_SPOT_AGREEMENT: f64 = 0.05;
 /// distance (so that 3σ stays within 10 %).
 const THREE_SPOT_MAX_STD: f64 = 0.033;
 
-/// The estimator: configuration plus nothing else — each frame is independent.
-#[derive(Debug, Clone)]
+/// The estimator: configuration plus nothing else — each frame is independent (the
+/// caller keeps a [`noise::NoiseScale`] and passes its factor in).
+#[derive(Debug, Clone, Copy)]
 pub struct Estimator {
     cfg: EstimatorConfig,
     /// σ of one normalised coordinate including the sensor's integer rounding.
@@ -183,8 +193,19 @@ impl Estimator {
         &self.cfg
     }
 
-    /// Estimates the pose from one frame.
+    /// Estimates the pose from one frame, assuming the configured pixel σ.
     pub fn estimate(&self, obs: &Observation) -> Result<Estimate, EstimateError> {
+        self.estimate_with_noise(obs, 1.0)
+    }
+
+    /// Estimates the pose with the pixel σ scaled by `noise_factor` (the gate and the
+    /// reported uncertainty follow it).
+    pub fn estimate_with_noise(&self, obs: &Observation, noise_factor: f64) -> Result<Estimate, EstimateError> {
+        let scaled = Estimator { sigma_norm: self.sigma_norm * noise_factor, ..*self };
+        scaled.estimate_at_sigma(obs)
+    }
+
+    fn estimate_at_sigma(&self, obs: &Observation) -> Result<Estimate, EstimateError> {
         let (pts, n) = collect(&obs.spots);
         let est = match (self.cfg.method, n) {
             (Method::Paper, 4) => self.paper(&pts, obs)?,
@@ -192,6 +213,13 @@ impl Estimator {
             (Method::Refined, 3) if obs.attitude_rad.is_some() => self.refined_three(&pts, obs)?,
             (_, n) => return Err(EstimateError::TooFewSpots(n)),
         };
+        let mut est = est;
+        // The pan/tilt keeps the pattern near the image centre, so the view points from
+        // the camera to the pattern: the axes are that much farther away.
+        let d = est.position_m.norm();
+        if d > 0.0 {
+            est.position_m *= 1.0 + self.cfg.camera_ahead_of_axes_m / d;
+        }
         self.check_range(&est)?;
         Ok(est)
     }
@@ -220,6 +248,8 @@ impl Estimator {
             // The paper gives no uncertainty; report its own ~5 % figure per axis.
             position_std_m: Vector3::repeat(0.05 * p.norm()),
             residual_px: f64::NAN,
+            chi2: f64::NAN,
+            chi2_dof: 0,
             confidence: paper::confidence(&p, &id, self.rho),
             spots_used: 4,
         })
@@ -251,9 +281,9 @@ impl Estimator {
         };
         let (refined, chi2, id) = best.ok_or(EstimateError::NoSolution)?;
         if chi2 > self.cfg.max_chi2 {
-            return Err(EstimateError::Outlier { chi2 });
+            return Err(EstimateError::Outlier { chi2, dof: fit_dof(4, prior.is_some()) });
         }
-        Ok(self.finish(&refined, &id, obs, 4))
+        Ok(self.finish(&refined, &id, obs, 4, prior.is_some()))
     }
 
     fn normalized(&self, id: &Identified) -> [Vector2<f64>; 4] {
@@ -325,7 +355,7 @@ impl Estimator {
         }
         let (r, leds, px) = best.ok_or(EstimateError::NoSolution)?;
         if r.chi2 > self.cfg.max_chi2 {
-            return Err(EstimateError::Outlier { chi2: r.chi2 });
+            return Err(EstimateError::Outlier { chi2: r.chi2, dof: fit_dof(3, prior.is_some()) });
         }
         let d = r.pose.centre.norm();
         if passing[..n_passing].iter().any(|c| (c - r.pose.centre).norm() > THREE_SPOT_AGREEMENT * d) {
@@ -346,10 +376,10 @@ impl Estimator {
             };
         }
         let id = Identified { l: full[0], r: full[1], t: full[2], f: full[3] };
-        Ok(self.finish(&r, &id, obs, 3))
+        Ok(self.finish(&r, &id, obs, 3, prior.is_some()))
     }
 
-    fn finish(&self, r: &refine::Refined, id: &Identified, obs: &Observation, used: usize) -> Estimate {
+    fn finish(&self, r: &refine::Refined, id: &Identified, obs: &Observation, used: usize, prior: bool) -> Estimate {
         let pose: &PoseCandidate = &r.pose;
         let residual_dims = (2 * used) as f64;
         Estimate {
@@ -357,8 +387,16 @@ impl Estimator {
             yaw_rad: body_yaw_from_camera(&pose.rotation, obs.pan_rad, obs.tilt_rad),
             position_std_m: r.position_variance_m2.map(f64::sqrt),
             residual_px: (r.chi2 / residual_dims).sqrt() * self.sigma_norm * self.cfg.camera.focal_px,
+            chi2: r.chi2,
+            chi2_dof: fit_dof(used, prior),
             confidence: paper::confidence(&pose.centre, id, self.rho),
             spots_used: used,
         }
     }
+}
+
+/// Degrees of freedom of a fit: two residuals per spot and two for the gravity prior, less
+/// the six pose parameters.
+fn fit_dof(spots: usize, prior: bool) -> u32 {
+    (2 * spots as u32 + if prior { 2 } else { 0 }).saturating_sub(6)
 }

@@ -222,9 +222,17 @@ pub struct TurnRateFilter {
 }
 
 impl TurnRateFilter {
-    /// Gains of the α–β filter per update (at ~200 Hz).
-    const ALPHA: f64 = 0.1;
-    const BETA: f64 = 0.01;
+    /// Gains of the α–β filter per update (at ~250 Hz): ≈ 11 rad/s bandwidth, damping
+    /// 0.67 — a carrier's turn rate changes within tenths of a second, the yaw estimate's
+    /// noise (≈ 2° per frame) must not reach the feed-forward.
+    const ALPHA: f64 = 0.06;
+    const BETA: f64 = 0.002;
+    /// No carrier turns faster (a Pioneer 2-DX with a deck: well under 115 °/s); beyond
+    /// it the estimate is a fault (the yaw estimate and the IMU disagreeing), not a turn.
+    const MAX_RATE_RPS: f64 = 2.0;
+    /// Samples closer than this to the last one are the same sensor update seen twice:
+    /// the rate gain β/dt would turn their noise into a huge rate.
+    const MIN_DT_S: f64 = 0.002;
 
     pub fn reset(&mut self) {
         self.state = None;
@@ -239,12 +247,16 @@ impl TurnRateFilter {
             None => (t_s, heading_rad, 0.0),
             Some((t0, h0, r0)) => {
                 let dt = t_s - t0;
+                if (0.0..Self::MIN_DT_S).contains(&dt) {
+                    return;
+                }
                 if dt.is_nan() || dt <= 0.0 || dt > 0.5 {
                     (t_s, heading_rad, if dt > 0.5 { 0.0 } else { r0 })
                 } else {
                     let predicted = h0 + r0 * dt;
                     let innovation = crate::estimate::geometry::wrap_angle(heading_rad - predicted);
-                    (t_s, predicted + Self::ALPHA * innovation, r0 + Self::BETA / dt * innovation)
+                    let rate = (r0 + Self::BETA / dt * innovation).clamp(-Self::MAX_RATE_RPS, Self::MAX_RATE_RPS);
+                    (t_s, predicted + Self::ALPHA * innovation, rate)
                 }
             }
         });
@@ -269,6 +281,17 @@ mod turn_rate_tests {
             f.update(t, crate::estimate::geometry::wrap_angle(rate * t));
         }
         assert!((f.rate_rps() - rate).abs() < 0.01, "{}", f.rate_rps());
+    }
+
+    #[test]
+    fn a_sample_right_after_another_does_not_kick_the_rate() {
+        let mut f = TurnRateFilter::default();
+        for i in 0..200 {
+            f.update(i as f64 * 0.005, 0.0);
+        }
+        // A noisy heading 0.1 ms after the last sample (the same sensor update twice).
+        f.update(199.0 * 0.005 + 1e-4, 0.05);
+        assert!(f.rate_rps().abs() < 0.01, "{}", f.rate_rps());
     }
 }
 

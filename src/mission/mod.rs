@@ -495,7 +495,7 @@ enum Phase {
     /// lifts off the deck: where it started and the ramp up to the take-off height.
     Start {
         search: Option<ThrustSearch>,
-        climb: Option<(Vector3<f64>, SetpointRamp)>,
+        climb: Option<Climb>,
     },
     Departure {
         ramp: SetpointRamp,
@@ -553,11 +553,68 @@ struct ThrustSearch {
     fraction: f64,
     ceiling: f64,
     at_ceiling_since_s: Option<f64>,
-    /// Camera height on the deck (the first position seen).
-    deck_z_m: Option<f64>,
+    /// Camera height seen while the vehicle sits on the deck.
+    deck: DeckHeight,
     /// Steps in a row seen above the lift-off height.
     above: u32,
     last_s: f64,
+}
+
+/// The take-off's climb from the deck after a lift-off was seen.
+#[derive(Debug, Clone, Copy)]
+struct Climb {
+    deck_m: Vector3<f64>,
+    ramp: SetpointRamp,
+    since_s: f64,
+}
+
+/// A climb that has not risen above the deck after this long was no lift-off: the thrust
+/// search goes on.
+const CLIMB_CONFIRM_S: f64 = 1.0;
+
+/// Mean and spread of the camera height seen on the deck, so that a lift-off is a rise
+/// above the noise of this camera at this distance, not above one sample. The spread is
+/// taken from the first samples (Welford); the mean then follows slow drift (the
+/// estimate settling as its noise scale adapts) with `DECK_TAU_S`, which a lift-off
+/// outruns.
+#[derive(Debug, Clone, Copy, Default)]
+struct DeckHeight {
+    n: u32,
+    mean_m: f64,
+    m2: f64,
+}
+
+/// Time constant of the deck height's mean after its first samples.
+const DECK_TAU_S: f64 = 0.5;
+
+/// Samples on the deck before a lift-off can be told from the noise, and the most that are
+/// taken (later ones could already be the slow start of the climb).
+const DECK_SAMPLES: u32 = 10;
+const DECK_SAMPLES_MAX: u32 = 50;
+/// Steps in a row above the deck that count as a lift-off.
+const LIFTOFF_STEPS: u32 = 3;
+
+impl DeckHeight {
+    fn add(&mut self, z_m: f64, dt_s: f64) {
+        if self.n >= DECK_SAMPLES_MAX {
+            self.mean_m += (z_m - self.mean_m) * (dt_s / DECK_TAU_S).min(1.0);
+            return;
+        }
+        self.n += 1;
+        let d = z_m - self.mean_m;
+        self.mean_m += d / self.n as f64;
+        self.m2 += d * (z_m - self.mean_m);
+    }
+
+    fn known(&self) -> Option<f64> {
+        (self.n > 0).then_some(self.mean_m)
+    }
+
+    /// Rise above the deck that is a lift-off: the configured height or four standard
+    /// deviations of what was seen there; none before enough samples.
+    fn liftoff_rise_m(&self, configured_m: f64) -> Option<f64> {
+        (self.n >= DECK_SAMPLES).then(|| configured_m.max(4.0 * (self.m2 / (self.n - 1) as f64).sqrt()))
+    }
 }
 
 /// Position control along a ramp at `now_s`.
@@ -893,27 +950,34 @@ impl Mission {
                 fraction: cfg.takeoff_search_from,
                 ceiling: cfg.takeoff_ceiling,
                 at_ceiling_since_s: None,
-                deck_z_m: None,
+                deck: DeckHeight::default(),
                 above: 0,
                 last_s: now,
             });
             let dt = (now - s.last_s).clamp(0.0, 0.1);
             s.last_s = now;
             if let Some(p) = seen {
-                let deck = *s.deck_z_m.get_or_insert(p.z);
-                s.above = if p.z - deck > cfg.liftoff_detect_m { s.above + 1 } else { 0 };
+                match s.deck.liftoff_rise_m(cfg.liftoff_detect_m) {
+                    Some(rise) if p.z - s.deck.mean_m > rise => s.above += 1,
+                    _ => {
+                        s.above = 0;
+                        s.deck.add(p.z, dt);
+                    }
+                }
                 // The thrust rises only while the pattern is in view to see the lift-off.
                 s.fraction = (s.fraction + cfg.takeoff_search_rate_per_s * dt).min(s.ceiling);
             }
-            if s.above >= 2 {
+            if s.above >= LIFTOFF_STEPS {
                 let p = seen.expect("counted on a position");
-                let deck = Vector3::new(p.x, p.y, s.deck_z_m.unwrap_or(p.z));
+                let deck = Vector3::new(p.x, p.y, s.deck.mean_m);
                 let lift = Vector3::new(p.x, p.y, deck.z + cfg.takeoff_height_m);
-                *climb = Some((deck, SetpointRamp::new(p, lift, cfg.ramp_speed_mps, cfg.ramp_accel_mps2)));
+                let ramp = SetpointRamp::new(p, lift, cfg.ramp_speed_mps, cfg.ramp_accel_mps2);
+                *climb = Some(Climb { deck_m: deck, ramp, since_s: now });
                 tracing::info!("lifted off at {:.0} % of the configured hover thrust", s.fraction * 100.0);
             } else {
                 let fraction = s.fraction;
-                let on_deck = seen.zip(s.deck_z_m).is_some_and(|(p, d)| p.z - d <= cfg.liftoff_detect_m);
+                let rise = s.deck.liftoff_rise_m(cfg.liftoff_detect_m).unwrap_or(cfg.liftoff_detect_m);
+                let on_deck = seen.zip(s.deck.known()).is_some_and(|(p, d)| p.z - d <= rise);
                 if s.fraction >= s.ceiling {
                     let since = *s.at_ceiling_since_s.get_or_insert(now);
                     if now - since >= cfg.takeoff_ceiling_hold_s {
@@ -942,8 +1006,19 @@ impl Mission {
                 return Flight::Liftoff { thrust_fraction: fraction };
             }
         }
-        let Phase::Start { climb: Some((deck, ramp)), .. } = &mut self.phase else { unreachable!("climbing") };
-        let (deck, flight) = (*deck, follow(ramp, now));
+        let Phase::Start { climb: climbing, search } = &mut self.phase else { unreachable!("climbing") };
+        let c = climbing.as_mut().expect("climbing");
+        let (deck, flight) = (c.deck_m, follow(&mut c.ramp, now));
+        if let Some(s) = search.as_mut() {
+            let rise = s.deck.liftoff_rise_m(cfg.liftoff_detect_m).unwrap_or(cfg.liftoff_detect_m);
+            if now - c.since_s > CLIMB_CONFIRM_S && seen.is_some_and(|p| p.z - deck.z < rise) {
+                tracing::warn!("no climb {CLIMB_CONFIRM_S} s after the lift-off was seen: searching on");
+                s.above = 0;
+                s.last_s = now;
+                *climbing = None;
+                return Flight::Liftoff { thrust_fraction: s.fraction };
+            }
+        }
         // Depart once the climb is nearly done, so that the UAV leaves the deck's ground
         // effect upwards before it moves sideways.
         let lifted = seen.is_some_and(|p| p.z - deck.z > cfg.liftoff_height_fraction * cfg.takeoff_height_m);
@@ -1077,7 +1152,8 @@ impl Mission {
         if lost_for > cfg.lost_release_s {
             // The motors are never stopped in the air: the RC pilot takes the vehicle.
             let reason = format!("pattern lost for {lost_for:.0} s: released to the RC pilot");
-            *transition = self.go(Phase::Manual, now, reason);
+            // The pilot must take over now: a critical alarm.
+            *transition = self.release(now, reason);
             return Flight::Release;
         }
         let in_state = now - self.entered_s;
@@ -1136,6 +1212,39 @@ mod tests {
     }
 
     #[test]
+    fn a_drifting_deck_estimate_is_no_liftoff_and_a_climb_that_never_rises_searches_on() {
+        let c = MissionConfig::default();
+        let pad = c.landing_position();
+        let mut m = Mission::new(c);
+        let mut i = input(0.0, Some(pad), false);
+        i.command = Some(Command::Takeoff);
+        m.step(&i);
+        // The estimate on the deck settles 3 cm upwards over 1.5 s (its noise scale adapting).
+        let mut t = 0.0;
+        while t < 1.5 {
+            t += 0.004;
+            let drifted = pad + Vector3::new(0.0, 0.0, 0.02 * t);
+            let out = m.step(&input(t, Some(drifted), true));
+            assert!(matches!(out.flight, Flight::Liftoff { .. }), "at {t:.2} s: {:?}", out.flight);
+        }
+        // A jump that is not followed by a climb: after a second the search goes on.
+        let jumped = pad + Vector3::new(0.0, 0.0, 0.03 + 0.04);
+        for _ in 0..LIFTOFF_STEPS {
+            t += 0.004;
+            m.step(&input(t, Some(jumped), true));
+        }
+        assert!(matches!(m.step(&input(t + 0.004, Some(jumped), true)).flight, Flight::Position { .. }));
+        let settled = pad + Vector3::new(0.0, 0.0, 0.03);
+        let mut flights = Vec::new();
+        while t < 3.5 {
+            t += 0.004;
+            flights.push(m.step(&input(t, Some(settled), true)).flight);
+        }
+        assert!(matches!(flights.last(), Some(Flight::Liftoff { .. })), "{:?}", flights.last());
+        assert_eq!(m.state(), State::Start);
+    }
+
+    #[test]
     fn the_takeoff_searches_its_thrust_then_climbs_or_gives_up_on_the_deck() {
         let c = MissionConfig::default();
         let pad = c.landing_position();
@@ -1144,7 +1253,7 @@ mod tests {
             i.command = Some(Command::Takeoff);
             m.step(&i);
         };
-        // Lift-off at 100 % of the configured hover: seen two steps above 2 cm.
+        // Lift-off at 100 % of the configured hover: seen three steps above 2 cm.
         let mut m = Mission::new(c);
         start(&mut m);
         let mut t = 0.0;
@@ -1158,11 +1267,12 @@ mod tests {
         }
         assert!((t - 0.35 / 0.3).abs() < 0.02, "ramped at 0.3/s: {t}");
         let up = pad + Vector3::new(0.0, 0.0, 0.03);
-        assert!(
-            matches!(m.step(&input(t + 0.004, Some(up), true)).flight, Flight::Liftoff { .. }),
-            "one step is noise"
-        );
-        assert!(matches!(m.step(&input(t + 0.008, Some(up), true)).flight, Flight::Position { .. }));
+        for k in 1..LIFTOFF_STEPS {
+            let out = m.step(&input(t + 0.004 * k as f64, Some(up), true));
+            assert!(matches!(out.flight, Flight::Liftoff { .. }), "{k} steps up are noise");
+        }
+        let out = m.step(&input(t + 0.004 * LIFTOFF_STEPS as f64, Some(up), true));
+        assert!(matches!(out.flight, Flight::Position { .. }));
         assert_eq!(m.state(), State::Start, "climbing");
 
         // Never lifts: the ceiling, the retry ceiling, then the motors stop on the deck.
@@ -1253,8 +1363,11 @@ mod tests {
         let c = *m.config();
         let mut t = 0.0;
         m.step(&input(t, Some(c.landing_position()), false));
-        t += 0.004;
-        m.step(&input(t, Some(c.landing_position()), true));
+        // Sitting on the deck long enough to know its height.
+        for _ in 0..DECK_SAMPLES {
+            t += 0.004;
+            m.step(&input(t, Some(c.landing_position()), true));
+        }
         let mut pos = c.landing_position() + Vector3::new(0.0, 0.0, 0.2);
         while m.state() != State::Tracking {
             t += 0.004;
@@ -1312,7 +1425,8 @@ mod tests {
         assert_eq!(m.step(&input(t0 + 2.0, None, true)).flight, Flight::Level { thrust_offset: -150.0 });
         let out = m.step(&input(t0 + 20.0, None, true));
         assert_eq!((out.state, out.flight), (State::Manual, Flight::Release));
-        assert!(out.transition.unwrap().reason.contains("released to the RC pilot"));
+        let t = out.transition.unwrap();
+        assert!(t.reason.contains("released to the RC pilot") && t.alarm, "{t:?}");
         for i in 0..100 {
             let out = m.step(&input(t0 + 20.0 + i as f64 * 0.1, None, true));
             assert_eq!(out.flight, Flight::Release, "the pilot keeps the vehicle");

@@ -100,9 +100,7 @@ fn stream_frames(
 pub async fn run(opts: BenchOptions, shutdown: impl std::future::Future<Output = ()>) -> anyhow::Result<BenchReport> {
     use tokio_serial::SerialPortBuilderExt;
     let origin = Instant::now();
-    let cfg = StackConfig::default();
-    let (world, devices) =
-        World::new(&opts.scenario, WorldParams::default(), cfg.estimator.camera, cfg.mission, opts.seed);
+    let (world, devices) = World::new(&opts.scenario, WorldParams::default(), opts.seed);
     let port = tokio_serial::new(&opts.serial, opts.baud)
         .open_native_async()
         .map_err(|e| anyhow::anyhow!("cannot open serial port {}: {e}", opts.serial))?;

@@ -1,19 +1,32 @@
-//! The PixArt sensor as it sees the LEDs: pinhole projection with the calibrated model,
-//! Gaussian pixel noise then integer output, the LEDs' emission cone and range, blob
-//! merging, reflections, dropouts and the sensor's slot bookkeeping.
+//! The PixArt sensor as it sees the LEDs: projection through the world's own lens
+//! (pinhole with radial distortion), pixel noise that grows as the blobs dim, the sensor's
+//! sub-pixel bias on its native grid, integer output, the LEDs' emission cone and range,
+//! blob merging, reflections far from and close to the LEDs, dropouts and the sensor's
+//! slot bookkeeping.
 
 use irland_hal::camera::{Blob, IMAGE_HEIGHT_PX, IMAGE_WIDTH_PX};
 use nalgebra::{Matrix3, Vector2, Vector3};
 use rand::RngExt;
 use rand_distr::{Distribution, Normal};
 
-use crate::estimate::geometry::{CameraModel, Led};
+use crate::estimate::geometry::CameraModel;
 
 /// Sensor and LED model parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IrSensorParams {
+    /// The lens as it is (the world's truth, not the stack's calibration).
     pub camera: CameraModel,
+    /// Pixel noise 1σ at the tracking distance (`noise_reference_m`).
     pub pixel_noise_px: f64,
+    /// Noise grows with the square of the distance past this (dimmer, smaller blobs);
+    /// 0: the same everywhere.
+    pub noise_reference_m: f64,
+    /// Sub-pixel bias ("pixel locking"): amplitude in report units and phases, as a sine
+    /// over each native pixel (8 report units).
+    pub pixel_lock_px: f64,
+    pub pixel_lock_phase: (f64, f64),
+    /// Per frame: a deck reflection a few pixels below one LED's image.
+    pub near_reflection_rate: f64,
     /// Largest range at which the LEDs are seen head-on (paper: 2.5 m).
     pub max_range_m: f64,
     pub min_range_m: f64,
@@ -32,6 +45,10 @@ impl Default for IrSensorParams {
         IrSensorParams {
             camera: CameraModel::default(),
             pixel_noise_px: 0.5,
+            noise_reference_m: 0.0,
+            pixel_lock_px: 0.0,
+            pixel_lock_phase: (0.0, 0.0),
+            near_reflection_rate: 0.0,
             max_range_m: 2.5,
             min_range_m: 0.15,
             cone_half_angle_deg: 45.0,
@@ -74,10 +91,15 @@ impl IrSensor {
         cos_off.powf(m) >= threshold
     }
 
-    /// Exact (noise-free) image positions of the LEDs, `None` where not visible.
-    pub fn ideal_image(&self, camera_from_pattern: &Matrix3<f64>, cam_pos: &Vector3<f64>) -> [Option<Vector2<f64>>; 4] {
-        Led::ALL.map(|l| {
-            let p = l.position_m();
+    /// Exact (noise-free) image positions of the LEDs at `leds_m`, `None` where not
+    /// visible.
+    pub fn ideal_image(
+        &self,
+        camera_from_pattern: &Matrix3<f64>,
+        cam_pos: &Vector3<f64>,
+        leds_m: &[Vector3<f64>; 4],
+    ) -> [Option<Vector2<f64>>; 4] {
+        leds_m.map(|p| {
             if !self.visible(&p, cam_pos) {
                 return None;
             }
@@ -93,13 +115,24 @@ impl IrSensor {
         &mut self,
         camera_from_pattern: &Matrix3<f64>,
         cam_pos: &Vector3<f64>,
+        leds_m: &[Vector3<f64>; 4],
         rng: &mut R,
     ) -> [Option<Blob>; 4] {
-        let ideal = self.ideal_image(camera_from_pattern, cam_pos);
-        let noise = Normal::new(0.0, self.params.pixel_noise_px.max(1e-9)).expect("σ > 0");
+        let ideal = self.ideal_image(camera_from_pattern, cam_pos, leds_m);
+        let p = &self.params;
+        let dim =
+            if p.noise_reference_m > 0.0 { 0.75 + 0.25 * (cam_pos.norm() / p.noise_reference_m).powi(2) } else { 1.0 };
+        let noise = Normal::new(0.0, (p.pixel_noise_px * dim).max(1e-9)).expect("σ > 0");
+        let lock = |x: f64, phase: f64| p.pixel_lock_px * (std::f64::consts::TAU * x / 8.0 + phase).sin();
         let mut spots: [Option<Vector2<f64>>; 5] = [None; 5];
-        for (i, p) in ideal.iter().enumerate() {
-            spots[i] = p.map(|p| p + Vector2::new(noise.sample(rng), noise.sample(rng)));
+        for (i, q) in ideal.iter().enumerate() {
+            spots[i] = q.map(|q| {
+                let bias = Vector2::new(lock(q.x, p.pixel_lock_phase.0), lock(q.y, p.pixel_lock_phase.1));
+                q + bias + Vector2::new(noise.sample(rng), noise.sample(rng))
+            });
+        }
+        if p.near_reflection_rate > 0.0 && rng.random_bool(p.near_reflection_rate) {
+            self.near_reflection(&mut spots, rng);
         }
         // Merging: the later of two close spots disappears into the earlier one.
         for i in 0..4 {
@@ -133,7 +166,41 @@ impl IrSensor {
                 }
             }
         }
-        // Slot bookkeeping: sources keep their slot; new ones take the first free slot.
+        self.assign_slots(&spots);
+        let size = (6.0 / cam_pos.norm().max(0.1)).round().clamp(1.0, 15.0) as u8;
+        self.slots.map(|s| {
+            s.and_then(|k| spots[k]).map(|p| Blob {
+                u_px: p.x.round().clamp(0.0, (IMAGE_WIDTH_PX - 1) as f64) as u16,
+                v_px: p.y.round().clamp(0.0, (IMAGE_HEIGHT_PX - 1) as f64) as u16,
+                size,
+            })
+        })
+    }
+
+    /// A reflection of one LED on the deck, 3–16 px below its image: closer than the
+    /// merge distance it pulls the blob's centroid; farther it is a fifth blob and takes
+    /// another LED's slot.
+    fn near_reflection<R: rand::Rng>(&self, spots: &mut [Option<Vector2<f64>>; 5], rng: &mut R) {
+        let present: Vec<usize> = (0..4).filter(|&i| spots[i].is_some()).collect();
+        if present.len() < 2 {
+            return;
+        }
+        let source = present[rng.random_range(0..present.len())];
+        let at =
+            spots[source].expect("present") + Vector2::new(rng.random_range(-2.0..2.0), rng.random_range(3.0..16.0));
+        let src = spots[source].expect("present");
+        if (at - src).norm() < self.params.merge_px {
+            // A dimmer image (a third of the LED's) merges into the centroid.
+            spots[source] = Some(src + (at - src) * 0.25);
+        } else {
+            let others: Vec<usize> = present.iter().copied().filter(|&i| i != source).collect();
+            spots[others[rng.random_range(0..others.len())]] = None;
+            spots[4] = Some(at);
+        }
+    }
+
+    /// Slot bookkeeping: sources keep their slot; new ones take the first free slot.
+    fn assign_slots(&mut self, spots: &[Option<Vector2<f64>>; 5]) {
         for s in self.slots.iter_mut() {
             if s.is_some_and(|k| spots[k].is_none()) {
                 *s = None;
@@ -146,14 +213,6 @@ impl IrSensor {
                 }
             }
         }
-        let size = (6.0 / cam_pos.norm().max(0.1)).round().clamp(1.0, 15.0) as u8;
-        self.slots.map(|s| {
-            s.and_then(|k| spots[k]).map(|p| Blob {
-                u_px: p.x.round().clamp(0.0, (IMAGE_WIDTH_PX - 1) as f64) as u16,
-                v_px: p.y.round().clamp(0.0, (IMAGE_HEIGHT_PX - 1) as f64) as u16,
-                size,
-            })
-        })
     }
 }
 
@@ -162,6 +221,10 @@ mod tests {
     use super::*;
     use crate::estimate::geometry::{body_from_pattern, camera_from_body};
     use rand::SeedableRng;
+
+    fn leds() -> [Vector3<f64>; 4] {
+        crate::sim::truth::Nominal::default().leds_m
+    }
 
     fn facing(cam: Vector3<f64>) -> Matrix3<f64> {
         let yaw = cam.y.atan2(cam.x);
@@ -173,11 +236,11 @@ mod tests {
     fn sees_all_four_in_the_operating_range_and_none_behind() {
         let s = IrSensor::new(IrSensorParams::default());
         let c = Vector3::new(1.2, 0.1, 0.25);
-        assert_eq!(s.ideal_image(&facing(c), &c).iter().flatten().count(), 4);
+        assert_eq!(s.ideal_image(&facing(c), &c, &leds()).iter().flatten().count(), 4);
         let far = Vector3::new(2.6, 0.0, 0.2);
-        assert_eq!(s.ideal_image(&facing(far), &far).iter().flatten().count(), 0);
+        assert_eq!(s.ideal_image(&facing(far), &far, &leds()).iter().flatten().count(), 0);
         let side = Vector3::new(0.5, 1.5, 0.2); // ~72° off the LED axis
-        assert_eq!(s.ideal_image(&facing(side), &side).iter().flatten().count(), 0);
+        assert_eq!(s.ideal_image(&facing(side), &side, &leds()).iter().flatten().count(), 0);
     }
 
     #[test]
@@ -185,8 +248,8 @@ mod tests {
         let mut s = IrSensor::new(IrSensorParams { pixel_noise_px: 0.0, ..IrSensorParams::default() });
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let c = Vector3::new(1.2, 0.0, 0.25);
-        let a = s.render(&facing(c), &c, &mut rng);
-        let b = s.render(&facing(c), &Vector3::new(1.21, 0.01, 0.25), &mut rng);
+        let a = s.render(&facing(c), &c, &leds(), &mut rng);
+        let b = s.render(&facing(c), &Vector3::new(1.21, 0.01, 0.25), &leds(), &mut rng);
         assert_eq!(a.iter().flatten().count(), 4);
         for (p, q) in a.iter().zip(&b) {
             let (p, q) = (p.unwrap(), q.unwrap());
@@ -200,8 +263,8 @@ mod tests {
         let mut s = IrSensor::new(IrSensorParams { spurious_blob_rate: 1.0, ..IrSensorParams::default() });
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
         let c = Vector3::new(1.2, 0.0, 0.25);
-        let ideal = s.ideal_image(&facing(c), &c);
-        let f = s.render(&facing(c), &c, &mut rng);
+        let ideal = s.ideal_image(&facing(c), &c, &leds());
+        let f = s.render(&facing(c), &c, &leds(), &mut rng);
         assert_eq!(f.iter().flatten().count(), 4);
         let far = f.iter().flatten().filter(|b| {
             let p = Vector2::new(b.u_px as f64, b.v_px as f64);

@@ -47,6 +47,8 @@ pub struct Carrier {
     pub heading_rad: f64,
     pub speed_mps: f64,
     pub turn_rate_rps: f64,
+    /// The drive runs this much faster or slower than commanded (wheel wear, load, PID).
+    pub speed_factor: f64,
     elapsed_s: f64,
     /// sin and cos of the heading, updated with it (the frame transforms run many times
     /// per physics step).
@@ -62,6 +64,7 @@ impl Carrier {
             heading_rad: 0.0,
             speed_mps: 0.0,
             turn_rate_rps: 0.0,
+            speed_factor: 1.0,
             elapsed_s: 0.0,
             heading_sc: (0.0, 1.0),
         }
@@ -73,6 +76,12 @@ impl Carrier {
             // The Pioneer's axle: the deck overhangs it; 0.3 m behind the pattern too.
             _ => 0.3,
         }
+    }
+
+    /// Turns the carrier to `heading_rad` (where it stands at the start).
+    pub fn set_heading(&mut self, heading_rad: f64) {
+        self.heading_rad = heading_rad;
+        self.heading_sc = heading_rad.sin_cos();
     }
 
     /// Targets (speed, turn rate) for the motion; `fast` selects the rotate scenario's
@@ -96,6 +105,7 @@ impl Carrier {
     pub fn step(&mut self, dt: f64, fast: bool) {
         self.elapsed_s += dt;
         let (v_t, w_t) = self.targets(fast);
+        let (v_t, w_t) = (v_t * self.speed_factor, w_t * self.speed_factor);
         let dv = self.params.accel_mps2 * dt;
         let dw = self.params.yaw_accel_dps2.to_radians() * dt;
         self.speed_mps += (v_t - self.speed_mps).clamp(-dv, dv);

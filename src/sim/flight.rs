@@ -32,11 +32,20 @@ pub struct FlightOptions {
     pub requests: Vec<(f64, ToControl)>,
     /// The take-off waits for a command (in `requests`) instead of starting by itself.
     pub commanded_takeoff: bool,
+    /// The world's physical description (its nominal build and sensor models); the
+    /// flight's truth is drawn from it and the scenario.
+    pub world: WorldParams,
 }
 
 impl Default for FlightOptions {
     fn default() -> Self {
-        FlightOptions { max_time_s: 120.0, record: false, requests: Vec::new(), commanded_takeoff: false }
+        FlightOptions {
+            max_time_s: 120.0,
+            record: false,
+            requests: Vec::new(),
+            commanded_takeoff: false,
+            world: WorldParams::default(),
+        }
     }
 }
 
@@ -69,6 +78,8 @@ pub struct FlightResult {
     /// Phase and reason of a failure.
     pub failure: Option<(String, String)>,
     pub control: PhaseAccs,
+    /// Estimate − desired, as the paper's tables measure the control error.
+    pub control_as_estimated: PhaseAccs,
     pub estimation: PhaseAccs,
     pub touchdown: Option<Contact>,
     /// Every time the skids met a surface.
@@ -197,8 +208,7 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
         cfg.servos.feedback = crate::config::FeedbackBackend::Sim;
     }
     let stack_cfg = cfg.stack();
-    let (mut world, devices) =
-        World::new(scenario, WorldParams::default(), stack_cfg.estimator.camera, stack_cfg.mission, seed);
+    let (mut world, devices) = World::new(scenario, opts.world, seed);
     let mut camera = devices::sim_camera(&cfg, &devices);
     let mut servos = devices::sim_servos(&cfg, &devices).expect("the sim feedback backend opens nothing");
     let _ = servos.safe_pose(0.0);
@@ -218,6 +228,7 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
         success: false,
         failure: None,
         control: PhaseAccs::default(),
+        control_as_estimated: PhaseAccs::default(),
         estimation: PhaseAccs::default(),
         touchdown: None,
         contacts: Vec::new(),
@@ -328,6 +339,11 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
                     let e = truth.position_m - sp;
                     result.control.0[i].add(e.x, e.y, e.z, wrap_angle(truth.yaw_rad - want_yaw));
                 }
+                if let (Ok(est), Some(sp)) = (&out.estimate, out.setpoint) {
+                    let want_yaw = est.position_m.y.atan2(est.position_m.x);
+                    let e = est.position_m - sp;
+                    result.control_as_estimated.0[i].add(e.x, e.y, e.z, wrap_angle(est.yaw_rad - want_yaw));
+                }
                 if let Ok(est) = &out.estimate {
                     let shown = world.shown_truth;
                     let e = est.position_m - shown.position_m;
@@ -367,15 +383,23 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
                 contacts_seen += 1;
                 if !c.on_deck {
                     fail(&mut result, out.state, "touched the ground beside the carrier".into());
+                } else if out.state == State::Start
+                    && !c.tipped_over
+                    && c.vertical_speed_mps < world.params.skid_speed_limit_mps
+                {
+                    // Settling back on the skids during the take-off's thrust search.
                 } else if out.state != State::Landing && out.state != State::Landed {
                     fail(&mut result, out.state, format!("deck contact during {}", out.state));
                 } else if result.touchdown.is_none() {
                     result.touchdown = Some(c);
-                    if c.vertical_speed_mps >= 0.5 {
+                    if c.vertical_speed_mps >= world.params.skid_speed_limit_mps {
                         fail(&mut result, out.state, format!("hard touchdown at {:.2} m/s", c.vertical_speed_mps));
                     }
-                    if c.tilt_rad > 25f64.to_radians() || c.horizontal_speed_mps > 0.6 {
+                    if c.tipped_over {
                         fail(&mut result, out.state, "tipped over at touchdown".into());
+                    }
+                    if !c.skids_on_deck {
+                        fail(&mut result, out.state, "a skid hangs over the deck edge".into());
                     }
                     if c.offset_m.x.abs() > 0.10 || c.offset_m.y.abs() > 0.10 {
                         fail(

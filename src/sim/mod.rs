@@ -10,4 +10,5 @@ pub mod quad;
 pub mod realtime;
 pub mod scenario;
 pub mod synthetic;
+pub mod truth;
 pub mod world;

@@ -56,6 +56,9 @@ pub struct Summary {
     pub sim_time_s: f64,
     pub wall_time_s: f64,
     pub phases: std::collections::BTreeMap<String, PhaseStats>,
+    /// Estimate − desired: the error as the paper's tables measure it (the UAV's own view,
+    /// estimation noise included).
+    pub phases_as_estimated: std::collections::BTreeMap<String, PhaseStats>,
     pub estimation: std::collections::BTreeMap<String, PhaseStats>,
     pub touchdown: TouchdownStats,
     pub failures: Vec<FailureRecord>,
@@ -91,6 +94,7 @@ pub fn run(
 
 pub fn summarise(scenario: &Scenario, cfg: &Config, results: &[FlightResult], wall_time_s: f64) -> Summary {
     let mut control = PhaseAccs::default();
+    let mut as_estimated = PhaseAccs::default();
     let mut estimation = PhaseAccs::default();
     let mut touch = ErrorAcc::default();
     let mut max_radial: f64 = 0.0;
@@ -98,6 +102,7 @@ pub fn summarise(scenario: &Scenario, cfg: &Config, results: &[FlightResult], wa
     let mut failures = Vec::new();
     for (i, r) in results.iter().enumerate() {
         control.merge(&r.control);
+        as_estimated.merge(&r.control_as_estimated);
         estimation.merge(&r.estimation);
         if let Some(t) = r.touchdown {
             touch.add(t.offset_m.x, t.offset_m.y, 0.0, t.yaw_rad);
@@ -120,6 +125,7 @@ pub fn summarise(scenario: &Scenario, cfg: &Config, results: &[FlightResult], wa
         sim_time_s: results.iter().map(|r| r.sim_time_s).sum(),
         wall_time_s,
         phases: by_phase(&control),
+        phases_as_estimated: by_phase(&as_estimated),
         estimation: by_phase(&estimation),
         touchdown: TouchdownStats {
             samples: t.samples,
@@ -179,6 +185,10 @@ pub fn table(s: &Summary) -> String {
         "{:<10} | {:>6.1} {:>6.1} {:>6} {:>6} | {:>6.1} {:>6.1} {:>6} {:>6} | {:>6.1} {:>6.1} {:>6} {:>6}   max radial {:.1} cm",
         "touchdown", t.mean.x_cm, t.mean.y_cm, "–", "", t.std.x_cm, t.std.y_cm, "–", "", t.max_abs.x_cm, t.max_abs.y_cm, "–", "", t.max_radial_cm
     );
+    let _ = writeln!(out, "control error as the paper measures it (estimate − desired)");
+    for p in PHASES {
+        row(&mut out, p, &s.phases_as_estimated[p]);
+    }
     let _ = writeln!(out, "estimation error (estimate − truth)");
     for p in PHASES {
         row(&mut out, p, &s.estimation[p]);

@@ -34,6 +34,13 @@ pub struct QuadParams {
     /// Stick → angle: 25 millidegrees per unit; yaw: 120 millidegrees/s per unit.
     pub mdeg_per_stick: f64,
     pub yaw_mdps_per_stick: f64,
+    /// Where the attitude loop settles for a zero command (an airframe out of balance, an
+    /// IMU mounted askew): added to every roll and pitch setpoint.
+    pub roll_trim_rad: f64,
+    pub pitch_trim_rad: f64,
+    /// Stiffness of the attitude loop against a torque disturbance (ground effect under
+    /// one side): tilt = torque / stiffness.
+    pub attitude_stiffness_nm_per_rad: f64,
 }
 
 impl QuadParams {
@@ -62,6 +69,10 @@ impl Default for QuadParams {
             rotor_height_above_skids_m: 0.10,
             mdeg_per_stick: 25.0,
             yaw_mdps_per_stick: 120.0,
+            roll_trim_rad: 0.0,
+            pitch_trim_rad: 0.0,
+            // I_xx·ω² with RotorS I_xx = 0.007 kg·m² and a 2.5 Hz disturbance bandwidth.
+            attitude_stiffness_nm_per_rad: 1.7,
         }
     }
 }
@@ -143,6 +154,8 @@ pub struct Quad {
     pub soc: f64,
     pub battery_v: f64,
     pub thrust_n: f64,
+    /// Roll and pitch torque from outside the vehicle (partial ground effect), N·m.
+    pub disturbance_torque_nm: (f64, f64),
 }
 
 impl Quad {
@@ -160,6 +173,7 @@ impl Quad {
             soc,
             battery_v: open_circuit_volts(soc),
             thrust_n: 0.0,
+            disturbance_torque_nm: (0.0, 0.0),
         }
     }
 
@@ -192,8 +206,11 @@ impl Quad {
         let roll_sp = (s.roll as f64 * p.mdeg_per_stick / 1000.0).to_radians();
         let pitch_sp = (s.pitch as f64 * p.mdeg_per_stick / 1000.0).to_radians();
         let yaw_rate_sp = (s.yaw as f64 * p.yaw_mdps_per_stick / 1000.0).to_radians();
-        self.roll_rad += (p.roll_gain * roll_sp - self.roll_rad) * (dt / p.roll_tau_s).min(1.0);
-        self.pitch_rad += (p.pitch_gain * pitch_sp - self.pitch_rad) * (dt / p.pitch_tau_s).min(1.0);
+        let k = p.attitude_stiffness_nm_per_rad;
+        let roll_target = p.roll_gain * roll_sp + p.roll_trim_rad + self.disturbance_torque_nm.0 / k;
+        let pitch_target = p.pitch_gain * pitch_sp + p.pitch_trim_rad + self.disturbance_torque_nm.1 / k;
+        self.roll_rad += (roll_target - self.roll_rad) * (dt / p.roll_tau_s).min(1.0);
+        self.pitch_rad += (pitch_target - self.pitch_rad) * (dt / p.pitch_tau_s).min(1.0);
         self.yaw_rate_rps += (yaw_rate_sp - self.yaw_rate_rps) * (dt / p.yaw_rate_tau_s).min(1.0);
         self.heading_rad += self.yaw_rate_rps * dt;
         let cmd = if s.motors_on { (s.thrust as f64 / 4095.0).clamp(0.0, 1.0) } else { 0.0 };

@@ -71,6 +71,11 @@ impl Default for CameraScenario {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct WorldScenario {
+    /// `realistic` (every flight draws its own truth, see `sim::truth`) or `ideal` (the
+    /// nominal world with white noise only, for debugging).
+    pub model: super::truth::WorldModel,
+    /// Parts of the realistic world held nominal (`[world.nominal]`, e.g. `camera = true`).
+    pub nominal: super::truth::HeldNominal,
     /// Mean wind, m/s (direction drawn per flight).
     pub wind_mps: f64,
     /// Gust strength (1σ of an Ornstein–Uhlenbeck wind component), m/s.
@@ -116,6 +121,8 @@ impl Default for WorldScenario {
     fn default() -> Self {
         // 0.05 m/s of indoor air movement (ASHRAE calls < 0.15 m/s still air).
         WorldScenario {
+            model: super::truth::WorldModel::Realistic,
+            nominal: super::truth::HeldNominal::default(),
             wind_mps: 0.0,
             gust_mps: 0.05,
             battery_start: 1.0,

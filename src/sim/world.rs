@@ -1,6 +1,10 @@
 //! The simulated world: carrier, quadcopter, air, and the devices the flight stack talks
 //! to — the PixArt emulator (register level), the AscTec emulator (byte level) and the
 //! mock servos. Advanced in fixed physics steps; time is passed in.
+//!
+//! The world owns its truth (`truth::FlightTruth`, drawn per flight): nothing here reads
+//! the flight stack's configuration, and the stack sees the world only through the
+//! devices.
 
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
@@ -20,8 +24,8 @@ use super::carrier::{Carrier, CarrierParams};
 use super::quad::{ground_effect_ratio, BatteryParams, Quad, QuadParams, Sticks};
 use super::scenario::Scenario;
 use super::scenario::{since, within};
-use crate::estimate::geometry::{camera_from_body, wrap_angle, CameraModel};
-use crate::mission::MissionConfig;
+use super::truth::{FlightTruth, Nominal, WorldModel};
+use crate::estimate::geometry::{camera_from_body, wrap_angle};
 
 /// Physics step.
 pub const PHYSICS_DT_S: f64 = 0.001;
@@ -45,6 +49,26 @@ pub struct WorldParams {
     pub downwash_thrust_noise: f64,
     /// Ornstein–Uhlenbeck time constant of gusts.
     pub gust_tau_s: f64,
+    /// The vehicle and carrier as built.
+    pub nominal: Nominal,
+    /// Realistic world: the downwash reflected from the deck as correlated force (OU,
+    /// τ), vertical relative to thrust and lateral relative to weight, 1σ at the surface.
+    pub downwash_tau_s: f64,
+    pub downwash_lateral: f64,
+    /// Realistic world: the pattern sways on its mast (OU, 1σ per axis, τ) and the
+    /// carrier vibrates (white, 1σ per frame).
+    pub pattern_sway_deg: f64,
+    pub pattern_sway_tau_s: f64,
+    pub carrier_vibration_deg: f64,
+    /// Realistic world: per frame, a deck reflection close to one LED.
+    pub near_reflection_rate: f64,
+    /// Contact: skid-on-foam friction, the touchdown speed the skids take, the largest
+    /// tilt that still stands, restitution above `bounce_above_mps`.
+    pub skid_friction: f64,
+    pub skid_speed_limit_mps: f64,
+    pub stand_tilt_deg: f64,
+    pub bounce_above_mps: f64,
+    pub restitution: f64,
 }
 
 impl Default for WorldParams {
@@ -58,6 +82,18 @@ impl Default for WorldParams {
             servo_slew_dps: 600.0,
             downwash_thrust_noise: 0.04,
             gust_tau_s: 2.0,
+            nominal: Nominal::default(),
+            downwash_tau_s: 0.1,
+            downwash_lateral: 0.08,
+            pattern_sway_deg: 0.5,
+            pattern_sway_tau_s: 0.5,
+            carrier_vibration_deg: 0.05,
+            near_reflection_rate: 0.02,
+            skid_friction: 0.5,
+            skid_speed_limit_mps: 0.5,
+            stand_tilt_deg: 20.0,
+            bounce_above_mps: 0.3,
+            restitution: 0.2,
         }
     }
 }
@@ -76,7 +112,12 @@ pub struct Truth {
 pub struct Contact {
     pub t_s: f64,
     pub on_deck: bool,
-    /// Touchdown point relative to the pad centre, metres (pattern x, y).
+    /// Both skids, end to end, rest on the deck (none hangs over its edge).
+    pub skids_on_deck: bool,
+    /// The vehicle fell over: tilted past standing, or too fast sideways for its skids.
+    pub tipped_over: bool,
+    /// Where the vehicle came to rest (after sliding) relative to the pad centre, metres
+    /// (pattern x, y).
     pub offset_m: Vector2<f64>,
     pub yaw_rad: f64,
     pub vertical_speed_mps: f64,
@@ -96,13 +137,20 @@ pub struct Devices {
 pub struct World {
     pub params: WorldParams,
     pub scenario: Scenario,
+    /// This flight's truth.
+    pub flight_truth: FlightTruth,
     pub carrier: Carrier,
     pub quad: Quad,
     sensor: IrSensor,
-    mission: MissionConfig,
     rng: ChaCha8Rng,
     wind_mean_w: Vector3<f64>,
     gust_w: Vector3<f64>,
+    /// Correlated disturbances: downwash (unit σ), pattern sway (rad), carrier speed
+    /// wander (relative).
+    downwash: Vector3<f64>,
+    sway_rad: Vector3<f64>,
+    wander: f64,
+
     /// Where the UAV sits on the deck (pattern frame) and its yaw there, while it sits.
     attached: Option<(Vector3<f64>, f64)>,
     /// Blob frames waiting for their latency, with the truth they show.
@@ -121,29 +169,42 @@ pub struct World {
 const RESTING_SPEED_MPS: f64 = 0.02;
 
 impl World {
-    /// Builds the world and its devices. The UAV sits on the pad facing the pattern.
-    pub fn new(
-        scenario: &Scenario,
-        params: WorldParams,
-        camera: CameraModel,
-        mission: MissionConfig,
-        seed: u64,
-    ) -> (World, Devices) {
+    /// Builds the world and its devices: this flight's truth is drawn from `seed`, the
+    /// UAV sits on the pad facing the pattern.
+    pub fn new(scenario: &Scenario, params: WorldParams, seed: u64) -> (World, Devices) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let carrier = Carrier::new(params.carrier, scenario.carrier);
-        let mut quad_params = params.quad;
-        if scenario.world.mass_kg > 0.0 {
-            quad_params.mass_kg = scenario.world.mass_kg;
+        let mut params = params;
+        let held = scenario.world.nominal;
+        if held.sway {
+            (params.pattern_sway_deg, params.carrier_vibration_deg) = (0.0, 0.0);
         }
-        let mut quad = Quad::new(quad_params, params.battery, scenario.world.battery_start);
-        let pad = mission.landing_position();
+        if held.reflections {
+            params.near_reflection_rate = 0.0;
+        }
+        if held.downwash {
+            params.downwash_lateral = 0.0;
+            params.downwash_thrust_noise = 0.0;
+        }
+        if held.ground_torque {
+            params.quad.attitude_stiffness_nm_per_rad = f64::INFINITY;
+        }
+        let truth = FlightTruth::draw(scenario, &params.nominal, params.quad, &mut rng);
+        let mut carrier = Carrier::new(params.carrier, scenario.carrier);
+        carrier.set_heading(truth.carrier_heading_rad);
+        let mut quad = Quad::new(truth.quad, params.battery, truth.battery_soc);
+        let pad = truth.pad_camera_m(params.carrier.pattern_height_above_deck_m);
         quad.position_w = carrier.pattern_to_world(&pad);
-        quad.heading_rad = carrier.heading_rad;
+        quad.heading_rad = carrier.heading_rad + truth.start_yaw_rad;
         let wind_dir = rng.random_range(0.0..std::f64::consts::TAU);
         let wind_mean_w = Vector3::new(wind_dir.cos(), wind_dir.sin(), 0.0) * scenario.world.wind_mps;
+        let realistic = truth.model == WorldModel::Realistic;
         let sensor = IrSensor::new(IrSensorParams {
-            camera,
-            pixel_noise_px: scenario.camera.pixel_noise_px,
+            camera: truth.camera,
+            pixel_noise_px: truth.pixel_noise_px,
+            noise_reference_m: if realistic { 1.2 } else { 0.0 },
+            pixel_lock_px: truth.pixel_lock_px,
+            pixel_lock_phase: truth.pixel_lock_phase,
+            near_reflection_rate: if realistic { params.near_reflection_rate } else { 0.0 },
             spurious_blob_rate: scenario.camera.spurious_blob_rate,
             blob_dropout_rate: scenario.camera.blob_dropout_rate,
             ..IrSensorParams::default()
@@ -153,6 +214,8 @@ impl World {
         let emulator = EmulatorConfig {
             rc_thrust,
             gesture_firmware: scenario.world.gesture_firmware.into(),
+            command_latency_s: truth.command_latency_s,
+            command_jitter_s: truth.command_jitter_s,
             ..Default::default()
         };
         let mut core = EmulatorCore::new(emulator, rng.random());
@@ -160,19 +223,23 @@ impl World {
         let servo_cal = ServoCalibration::default();
         let servos =
             MockServos::new(servo_cal, servo_cal, params.servo_slew_dps, params.servo_pot_noise_deg, rng.random());
+        servos.set_dead_band_deg(truth.servo_dead_band_deg);
         let pixart = MockPixArt::new();
         let devices = Devices { camera: pixart.handle(), pixart, autopilot: Arc::new(Mutex::new(core)), servos };
         let world = World {
             params,
             scenario: scenario.clone(),
+            flight_truth: truth,
             carrier,
             quad,
             sensor,
-            mission,
             rng,
             wind_mean_w,
             gust_w: Vector3::zeros(),
-            attached: Some((pad, 0.0)),
+            downwash: Vector3::zeros(),
+            sway_rad: Vector3::zeros(),
+            wander: 0.0,
+            attached: Some((pad, truth.start_yaw_rad)),
             pending: VecDeque::new(),
             next_render_s: 0.0,
             shown_truth: Truth::default(),
@@ -182,6 +249,10 @@ impl World {
             lifted_at_s: 0.0,
         };
         (world, devices)
+    }
+
+    fn realistic(&self) -> bool {
+        self.flight_truth.model == WorldModel::Realistic
     }
 
     /// The camera's truth relative to the pattern now.
@@ -201,10 +272,12 @@ impl World {
         self.attached.is_none() && self.skid_height().0 > margin_m
     }
 
+    /// Camera rotation for the servo angles as the feedback reads them: the camera sits on
+    /// its horns with the mounting error of this flight.
     fn camera_from_pattern(&self, pan: f64, tilt: f64) -> Matrix3<f64> {
         let t = self.truth();
         let body = crate::estimate::geometry::body_from_pattern(t.yaw_rad, self.quad.roll_rad, self.quad.pitch_rad);
-        camera_from_body(pan, tilt) * body
+        camera_from_body(pan + self.flight_truth.pan_offset_rad, tilt + self.flight_truth.tilt_offset_rad) * body
     }
 
     /// Advances the world by one physics step.
@@ -214,16 +287,20 @@ impl World {
         let eff = devices.autopilot.lock().unwrap_or_else(|e| e.into_inner()).effective_sticks(now);
         let sticks =
             Sticks { pitch: eff.pitch, roll: eff.roll, yaw: eff.yaw, thrust: eff.thrust, motors_on: eff.motors_on };
+        self.carrier.speed_factor = self.flight_truth.carrier_speed_factor * (1.0 + self.wander);
         self.carrier.step(dt, self.carrier_fast);
+        let attitude = self.quad.world_from_body();
+        let rotors = self.rotor_ground_effect(&attitude);
+        let ge = rotors.iter().sum::<f64>() / 4.0;
+        self.quad.disturbance_torque_nm =
+            if self.realistic() { self.ground_effect_torque(&rotors) } else { (0.0, 0.0) };
         self.quad.step_actuators(&sticks, dt);
         self.step_air(dt);
-        let attitude = self.quad.world_from_body();
-        let ge = self.ground_effect(&attitude);
-        let noise = self.downwash_noise();
+        let downwash = self.downwash_force(dt);
         if let Some((pad_pos, yaw)) = self.attached {
             // Sitting on the deck: carried along (skids hold it level and against yaw)
             // until the thrust lifts the UAV.
-            let lift = self.quad.thrust_n * ge * (1.0 + noise);
+            let lift = self.quad.thrust_n * ge + downwash.z;
             self.quad.position_w = self.carrier.pattern_to_world(&pad_pos);
             self.quad.velocity_w = self.carrier.velocity_of(&pad_pos);
             self.quad.heading_rad = self.carrier.pattern_heading_rad() + std::f64::consts::PI + yaw;
@@ -236,8 +313,7 @@ impl World {
             }
         } else {
             let wind = self.wind_mean_w + self.gust_w;
-            let extra = Vector3::new(0.0, 0.0, self.quad.thrust_n * ge * noise);
-            self.quad.step_motion(&attitude, ge, wind, extra, dt);
+            self.quad.step_motion(&attitude, ge, wind, downwash, dt);
             self.check_contact(now);
         }
         self.now_s = now;
@@ -246,81 +322,161 @@ impl World {
     }
 
     fn step_air(&mut self, dt: f64) {
+        let n = Normal::new(0.0, 1.0).expect("unit normal");
+        if self.realistic() {
+            let tau = self.params.pattern_sway_tau_s;
+            let k = (2.0 * dt / tau).sqrt() * self.params.pattern_sway_deg.to_radians();
+            for i in 0..3 {
+                self.sway_rad[i] += -self.sway_rad[i] * dt / tau + k * n.sample(&mut self.rng);
+            }
+            let tau = 3.0;
+            self.wander += -self.wander * dt / tau
+                + (2.0 * dt / tau).sqrt() * self.flight_truth.carrier_wander * n.sample(&mut self.rng);
+        }
         let sigma = self.scenario.world.gust_mps;
         if sigma <= 0.0 {
             return;
         }
         let tau = self.params.gust_tau_s;
-        let n = Normal::new(0.0, 1.0).expect("unit normal");
         let k = (2.0 * dt / tau).sqrt() * sigma;
-        for i in 0..2 {
-            self.gust_w[i] += -self.gust_w[i] * dt / tau + k * n.sample(&mut self.rng);
+        // Horizontal gusts at σ, vertical at half of it (Dryden's low-altitude ratio).
+        let share = if self.realistic() { [1.0, 1.0, 0.5] } else { [1.0, 1.0, 0.0] };
+        for (i, s) in share.iter().enumerate() {
+            self.gust_w[i] += -self.gust_w[i] * dt / tau + s * k * n.sample(&mut self.rng);
         }
     }
 
-    /// Mean ground-effect ratio over the four rotors, each over the deck or the floor.
-    fn ground_effect(&self, attitude: &Matrix3<f64>) -> f64 {
+    /// Ground-effect ratio of each rotor (front, back, right, left), over the deck or the
+    /// floor.
+    fn rotor_ground_effect(&self, attitude: &Matrix3<f64>) -> [f64; 4] {
         // From the camera (the body's reference point) down to the skids, up to the rotors.
-        let skid_to_rotor = self.params.quad.rotor_height_above_skids_m - self.mission.camera_height_above_skids_m;
+        let skid_to_rotor = self.params.quad.rotor_height_above_skids_m - self.flight_truth.camera_height_above_skids_m;
         let r = self.params.quad.rotor_radius_m;
-        let rotors = self.quad.rotor_positions_w(attitude, skid_to_rotor);
-        rotors
-            .iter()
-            .map(|w| {
-                let p = self.carrier.world_to_pattern(w);
-                ground_effect_ratio(p.z - self.carrier.surface_z(Vector2::new(p.x, p.y)), r)
-            })
-            .sum::<f64>()
-            / 4.0
+        self.quad.rotor_positions_w(attitude, skid_to_rotor).map(|w| {
+            let p = self.carrier.world_to_pattern(&w);
+            ground_effect_ratio(p.z - self.carrier.surface_z(Vector2::new(p.x, p.y)), r)
+        })
+    }
+
+    /// Roll and pitch torque when the rotors see different ground effect (some over the
+    /// deck, some over its edge): each rotor lifts a quarter of the thrust times its ratio.
+    fn ground_effect_torque(&self, ratios: &[f64; 4]) -> (f64, f64) {
+        let per_rotor = 0.25 * self.quad.thrust_n;
+        let arm = self.params.quad.arm_m;
+        // Right side lifting more rolls left (negative roll); front lifting more pitches up.
+        let roll = -(ratios[2] - ratios[3]) * per_rotor * arm;
+        let pitch = (ratios[0] - ratios[1]) * per_rotor * arm;
+        (roll, pitch)
     }
 
     fn skid_height(&self) -> (f64, bool) {
         let p = self.carrier.world_to_pattern(&self.quad.position_w);
         let surface = self.carrier.surface_z(Vector2::new(p.x, p.y));
         let on_deck = surface > -self.carrier.pattern_height_m() + 1e-9;
-        (p.z - self.mission.camera_height_above_skids_m - surface, on_deck)
+        (p.z - self.flight_truth.camera_height_above_skids_m - surface, on_deck)
     }
 
-    fn downwash_noise(&mut self) -> f64 {
+    /// The UAV's own downwash thrown back by the surface, as a force (N), fading out 3
+    /// rotor radii above it: white in the ideal world, correlated with lateral parts in
+    /// the realistic one.
+    fn downwash_force(&mut self, dt: f64) -> Vector3<f64> {
         let (h, _) = self.skid_height();
         let fade = (1.0 - (h + self.params.quad.rotor_height_above_skids_m) / (3.0 * self.params.quad.rotor_radius_m))
             .clamp(0.0, 1.0);
-        if fade <= 0.0 {
-            return 0.0;
+        let n = Normal::new(0.0, 1.0).expect("unit normal");
+        let thrust = self.quad.thrust_n;
+        if !self.realistic() {
+            if fade <= 0.0 {
+                return Vector3::zeros();
+            }
+            return Vector3::new(0.0, 0.0, thrust * self.params.downwash_thrust_noise * fade * n.sample(&mut self.rng));
         }
-        self.params.downwash_thrust_noise * fade * Normal::new(0.0, 1.0).expect("unit normal").sample(&mut self.rng)
+        let tau = self.params.downwash_tau_s;
+        let k = (2.0 * dt / tau).sqrt();
+        for i in 0..3 {
+            self.downwash[i] += -self.downwash[i] * dt / tau + k * n.sample(&mut self.rng);
+        }
+        let lateral = self.params.downwash_lateral * self.quad.weight_n() * fade;
+        Vector3::new(
+            lateral * self.downwash.x,
+            lateral * self.downwash.y,
+            thrust * self.params.downwash_thrust_noise * fade * self.downwash.z,
+        )
+    }
+
+    /// The skid ends (front/back of the right and left skid) in the pattern frame, with
+    /// the height of each above the surface under it and whether that surface is the deck.
+    fn skid_ends(&self) -> [(Vector3<f64>, f64, bool); 4] {
+        let r = self.quad.world_from_body();
+        let (l, w, h) = (
+            self.flight_truth.skid_half_length_m,
+            self.flight_truth.skid_half_spacing_m,
+            self.flight_truth.camera_height_above_skids_m,
+        );
+        [Vector3::new(l, w, h), Vector3::new(-l, w, h), Vector3::new(l, -w, h), Vector3::new(-l, -w, h)].map(|b| {
+            let p = self.carrier.world_to_pattern(&(self.quad.position_w + r * b));
+            let surface = self.carrier.surface_z(Vector2::new(p.x, p.y));
+            let deck = surface > -self.carrier.pattern_height_m() + 1e-9;
+            (p, p.z - surface, deck)
+        })
     }
 
     fn check_contact(&mut self, now: f64) {
-        let (h, on_deck) = self.skid_height();
-        if h > 0.0 {
+        let ends = self.skid_ends();
+        if ends.iter().all(|e| e.1 > 0.0) {
             return;
         }
+        let (h, on_deck) = self.skid_height();
         let p = self.carrier.world_to_pattern(&self.quad.position_w);
-        let surface_v = self.carrier.velocity_of(&p);
+        // The deck moves with the carrier; the floor stands still.
+        let surface_v = if on_deck { self.carrier.velocity_of(&p) } else { Vector3::zeros() };
         let vz = -(self.quad.velocity_w.z - surface_v.z);
         if vz <= 0.0 {
             // Moving away from the surface (the moment of lift-off): no contact.
             return;
         }
+        let lowest = ends.iter().map(|e| e.1).fold(f64::INFINITY, f64::min).min(0.0);
         if vz < RESTING_SPEED_MPS && self.contacts.is_empty() && self.now_s < 1e-9 + self.lifted_at_s + 0.1 {
             // Settling back onto the skids within a hair of lifting off: still resting.
-            let p = self.carrier.world_to_pattern(&self.quad.position_w);
             self.attached = Some((Vector3::new(p.x, p.y, p.z - h), self.truth().yaw_rad));
             return;
         }
-        let pad = self.mission.landing_position();
+        let tilt = self.quad.roll_rad.abs().max(self.quad.pitch_rad.abs());
+        let v_h = self.quad.horizontal_speed_rel(surface_v);
+        // Sliding on the foam until friction stops it.
+        let rel = self.quad.velocity_w - surface_v;
+        let rel_pattern = self.carrier.world_to_pattern(&(self.quad.position_w + rel)) - p;
+        let slide = if v_h > 1e-9 {
+            let d = v_h * v_h / (2.0 * self.params.skid_friction * crate::control::GRAVITY_MPS2);
+            Vector2::new(rel_pattern.x, rel_pattern.y).normalize() * d
+        } else {
+            Vector2::zeros()
+        };
+        // Falls over when the sideways momentum lifts the centre of mass over a skid.
+        let (w, hc) = (self.flight_truth.skid_half_spacing_m, self.flight_truth.camera_height_above_skids_m);
+        let tip_speed = (2.0 * crate::control::GRAVITY_MPS2 * ((w * w + hc * hc).sqrt() - hc)).sqrt();
+        let tipped_over = tilt > self.params.stand_tilt_deg.to_radians() || v_h > tip_speed;
+        let pad = Vector2::new(self.flight_truth.pad_x_m, 0.0);
+        let rest_xy = Vector2::new(p.x, p.y) + slide;
         self.contacts.push(Contact {
             t_s: now,
             on_deck,
-            offset_m: Vector2::new(p.x - pad.x, p.y - pad.y),
+            skids_on_deck: ends.iter().all(|e| e.2),
+            tipped_over,
+            offset_m: rest_xy - pad,
             yaw_rad: self.truth().yaw_rad,
             vertical_speed_mps: vz.max(0.0),
-            horizontal_speed_mps: self.quad.horizontal_speed_rel(surface_v),
-            tilt_rad: self.quad.roll_rad.abs().max(self.quad.pitch_rad.abs()),
+            horizontal_speed_mps: v_h,
+            tilt_rad: tilt,
         });
-        // Rest on the surface where the skids touched.
-        let rest = Vector3::new(p.x, p.y, p.z - h);
+        if self.realistic() && vz > self.params.bounce_above_mps && !tipped_over {
+            // Bounces off the foam.
+            self.quad.position_w.z -= lowest;
+            self.quad.velocity_w.z = surface_v.z + vz * self.params.restitution;
+            return;
+        }
+        // Rest on the surface where the skids came to a stop.
+        let rest = Vector3::new(rest_xy.x, rest_xy.y, p.z - h);
         if on_deck {
             self.attached = Some((rest, self.truth().yaw_rad));
         } else {
@@ -340,9 +496,10 @@ impl World {
         if since(f.height_mode_at_s, now) {
             core.mode_switch = ModeSwitch::Height;
         }
-        core.vehicle.roll_rad = self.quad.roll_rad + n.sample(&mut self.rng);
-        core.vehicle.pitch_rad = self.quad.pitch_rad + n.sample(&mut self.rng);
-        core.vehicle.yaw_rad = self.quad.heading_rad;
+        let (roll_bias, pitch_bias) = self.flight_truth.imu_bias_rad;
+        core.vehicle.roll_rad = self.quad.roll_rad + roll_bias + n.sample(&mut self.rng);
+        core.vehicle.pitch_rad = self.quad.pitch_rad + pitch_bias + n.sample(&mut self.rng);
+        core.vehicle.yaw_rad = wrap_angle(self.quad.heading_rad + self.flight_truth.heading_drift_rps * now);
         core.vehicle.battery_v = self.quad.battery_v;
         core.vehicle.height_m = self.quad.position_w.z;
         core.vehicle.climb_mps = self.quad.velocity_w.z;
@@ -357,13 +514,28 @@ impl World {
         }
     }
 
+    /// The LEDs where they are now: this flight's build errors, the mast's sway and the
+    /// carrier's vibration.
+    fn pattern_leds(&mut self) -> [Vector3<f64>; 4] {
+        if !self.realistic() {
+            return self.flight_truth.leds_m;
+        }
+        let n = Normal::new(0.0, self.params.carrier_vibration_deg.to_radians().max(1e-12)).expect("σ > 0");
+        let a = self.sway_rad + Vector3::new(n.sample(&mut self.rng), n.sample(&mut self.rng), n.sample(&mut self.rng));
+        let r = nalgebra::Rotation3::from_euler_angles(a.x, a.y, a.z);
+        self.flight_truth.leds_m.map(|p| r * p)
+    }
+
     fn update_camera(&mut self, devices: &Devices, now: f64) {
         if now + 1e-9 >= self.next_render_s {
             self.next_render_s += SENSOR_UPDATE_S;
             let (pan, tilt) = devices.servos.true_angles(now);
             let r = self.camera_from_pattern(pan, tilt);
             let truth = self.truth();
-            let blobs = self.sensor.render(&r, &truth.position_m, &mut self.rng);
+            // The optical centre sits ahead of the pan/tilt axes.
+            let optical_centre = truth.position_m + r.transpose() * self.flight_truth.camera_offset_m;
+            let leds = self.pattern_leds();
+            let blobs = self.sensor.render(&r, &optical_centre, &leds, &mut self.rng);
             let latency = self.scenario.camera.latency_ms / 1000.0;
             self.pending.push_back((now + latency, blobs, truth));
         }

@@ -29,6 +29,11 @@ pub struct EmulatorConfig {
     pub rc_thrust: i16,
     /// How this firmware reads the start/stop gesture (the sources disagree).
     pub gesture_firmware: GestureFirmware,
+    /// The attitude controller follows a command this long after it arrived (the
+    /// low-level processor's own processing).
+    pub command_latency_s: f64,
+    /// A uniform jitter of ± this much on the latency, drawn per command.
+    pub command_jitter_s: f64,
 }
 
 impl Default for EmulatorConfig {
@@ -38,6 +43,8 @@ impl Default for EmulatorConfig {
             gesture_hold_s: 0.5,
             rc_thrust: 0,
             gesture_firmware: GestureFirmware::Directional,
+            command_latency_s: 0.0,
+            command_jitter_s: 0.0,
         }
     }
 }
@@ -139,6 +146,9 @@ pub struct EmulatorCore {
     pub faults: LinkFaults,
     motors_on: bool,
     last_ctrl: Option<(CtrlInput, f64)>,
+    /// Commands waiting out the latency (when each takes effect), and the one in effect.
+    in_flight: std::collections::VecDeque<(f64, CtrlInput)>,
+    applied: Option<CtrlInput>,
     /// Start time and direction (−1 start, +1 stop) of a gesture being held.
     gesture: Option<(f64, i8)>,
     gesture_released: bool,
@@ -164,6 +174,8 @@ impl EmulatorCore {
             faults: LinkFaults::default(),
             motors_on: false,
             last_ctrl: None,
+            in_flight: std::collections::VecDeque::new(),
+            applied: None,
             gesture: None,
             gesture_released: true,
             rng: ChaCha8Rng::seed_from_u64(seed),
@@ -219,6 +231,7 @@ impl EmulatorCore {
                 HostMessage::Ctrl(c) => {
                     self.commands_received += 1;
                     self.last_ctrl = Some((c, now_s));
+                    self.queue_for_attitude_loop(c, now_s);
                     self.update_gesture(now_s);
                 }
                 HostMessage::Poll(mask) => {
@@ -230,6 +243,18 @@ impl EmulatorCore {
         let start = 0;
         self.corrupt(&mut out[start..]);
         out
+    }
+
+    /// Hands a command to the attitude loop after the latency (commands keep their order).
+    fn queue_for_attitude_loop(&mut self, c: CtrlInput, now_s: f64) {
+        let (latency, j) = (self.cfg.command_latency_s, self.cfg.command_jitter_s);
+        if latency <= 0.0 && j <= 0.0 {
+            self.applied = Some(c);
+            return;
+        }
+        let jitter = if j > 0.0 { self.rng.random_range(-j..=j) } else { 0.0 };
+        let due = (now_s + latency + jitter).max(self.in_flight.back().map_or(now_s, |b| b.0));
+        self.in_flight.push_back((due, c));
     }
 
     fn answer_poll(&mut self, mask: u16, out: &mut BytesMut) {
@@ -331,8 +356,8 @@ impl EmulatorCore {
 
     fn sticks_at(&self, now_s: f64) -> EffectiveSticks {
         let rc = EffectiveSticks { thrust: self.cfg.rc_thrust, motors_on: self.motors_on, ..Default::default() };
-        match self.last_ctrl {
-            Some((c, _)) if self.serial_active(now_s) => {
+        match self.applied {
+            Some(c) if self.serial_active(now_s) => {
                 let pick = |bit: i16, serial: i16, rc: i16| if c.ctrl & bit != 0 { serial } else { rc };
                 EffectiveSticks {
                     pitch: pick(ctrl::PITCH, c.pitch.clamp(-2047, 2047), rc.pitch),
@@ -349,6 +374,9 @@ impl EmulatorCore {
 
     /// The stick values the attitude controller follows now.
     pub fn effective_sticks(&mut self, now_s: f64) -> EffectiveSticks {
+        while self.in_flight.front().is_some_and(|(t, _)| *t <= now_s) {
+            self.applied = self.in_flight.pop_front().map(|(_, c)| c);
+        }
         self.sticks_at(now_s)
     }
 
@@ -409,6 +437,21 @@ mod tests {
         send(&mut core, CtrlInput { thrust: 2000, ctrl: ctrl::ALL_AXES, ..Default::default() }, 0.0);
         assert_eq!(core.effective_sticks(0.1).thrust, 2000);
         assert_eq!(core.effective_sticks(0.5).thrust, 0);
+    }
+
+    #[test]
+    fn commands_take_effect_after_the_latency_and_in_order() {
+        let cfg = EmulatorConfig { command_latency_s: 0.008, command_jitter_s: 0.002, ..Default::default() };
+        let mut core = EmulatorCore::new(cfg, 3);
+        let cmd = |thrust| CtrlInput { thrust, ctrl: ctrl::ALL_AXES, ..Default::default() };
+        send(&mut core, cmd(1000), 0.0);
+        send(&mut core, cmd(2000), 0.001);
+        assert_eq!(core.effective_sticks(0.005).thrust, 0, "not yet: at least 6 ms");
+        assert_eq!(core.effective_sticks(0.0115).thrust, 2000, "both due within 10 ms + 1 ms");
+        let mut fresh = EmulatorCore::new(cfg, 3);
+        send(&mut fresh, cmd(1000), 0.0);
+        let due = (0..200).map(|i| i as f64 * 1e-4).find(|&t| fresh.effective_sticks(t).thrust == 1000);
+        assert!(due.is_some_and(|t| (0.006..=0.0101).contains(&t)), "{due:?}");
     }
 
     #[test]

@@ -31,6 +31,9 @@ struct State {
     powered: bool,
     /// The feedback keeps returning these angles (a stuck ADC).
     frozen_feedback: Option<(f64, f64)>,
+    /// Half the dead band: the servo's amplifier stops driving once the error is below it,
+    /// so the output rests that far short of the target, on the side it came from.
+    half_dead_band_rad: f64,
 }
 
 impl State {
@@ -38,9 +41,11 @@ impl State {
         let dt = self.last_s.map_or(0.0, |t| (now_s - t).max(0.0));
         self.last_s = Some(now_s);
         for a in &mut self.axes {
-            if a.enabled && self.powered {
+            let err = a.target_rad - a.angle_rad;
+            if a.enabled && self.powered && err.abs() > self.half_dead_band_rad {
                 let step = self.slew_rad_s * dt;
-                a.angle_rad += (a.target_rad - a.angle_rad).clamp(-step, step);
+                let to_band = err - self.half_dead_band_rad.copysign(err);
+                a.angle_rad += to_band.clamp(-step, step);
             }
         }
     }
@@ -72,6 +77,7 @@ impl MockServos {
                 rng: ChaCha8Rng::seed_from_u64(seed),
                 powered: true,
                 frozen_feedback: None,
+                half_dead_band_rad: 0.0,
             })),
         }
     }
@@ -86,6 +92,11 @@ impl MockServos {
         let mut s = self.state.lock().unwrap_or_else(|e| e.into_inner());
         s.advance(now_s);
         (s.axes[0].angle_rad, s.axes[1].angle_rad)
+    }
+
+    /// Sets the servos' dead band (SG90: 10 µs of pulse, ≈ 1.8°).
+    pub fn set_dead_band_deg(&self, dead_band_deg: f64) {
+        self.state.lock().unwrap_or_else(|e| e.into_inner()).half_dead_band_rad = 0.5 * dead_band_deg.to_radians();
     }
 
     /// Switches the servo supply (off: they stop where they are, whatever the pulses).
@@ -153,5 +164,23 @@ mod tests {
         assert!((pan - 40f64.to_radians()).abs() < 0.02, "{}", pan.to_degrees());
         let m = pt.measured(0.2).unwrap();
         assert!((m.pan_rad - pan).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_dead_band_leaves_the_output_short_of_the_target_on_the_side_it_came_from() {
+        let cal = ServoCalibration::default();
+        let mock = MockServos::new(cal, cal, 600.0, 0.0, 1);
+        mock.set_dead_band_deg(2.0);
+        mock.true_angles(0.0);
+        let mut out = mock.output(0);
+        let mut go = |deg: f64, t: f64| {
+            out.set_pulse(cal.pulse_for(deg.to_radians())).unwrap();
+            mock.true_angles(t).0.to_degrees()
+        };
+        let up = go(20.0, 1.0);
+        assert!((up - 19.0).abs() < 1e-3, "{up}");
+        assert!((go(19.5, 2.0) - up).abs() < 1e-9, "inside the band: no motion");
+        let down = go(0.0, 3.0);
+        assert!((down - 1.0).abs() < 1e-3, "{down}");
     }
 }
