@@ -199,11 +199,7 @@ impl FlightStack {
         };
         let estimate = self.estimator.estimate_with_noise(&obs, self.noise.factor());
         if !frame.repeated {
-            match &estimate {
-                Ok(e) => self.noise.observe(e.chi2, e.chi2_dof),
-                Err(EstimateError::Outlier { chi2, dof }) => self.noise.observe(*chi2, *dof),
-                Err(_) => {}
-            }
+            self.noise.observe_result(&estimate);
         }
         let mut accel = self.own_accel(frame.attitude_rad);
         if self.cfg.control.feed_forward {

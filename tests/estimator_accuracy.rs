@@ -254,11 +254,7 @@ fn an_unknown_pixel_noise_is_found_online_and_reflections_are_still_rejected() {
             }
             let obs = Observation::from_slots(slots);
             let r = est.estimate_with_noise(&obs, scale.factor());
-            match &r {
-                Ok(e) => scale.observe(e.chi2, e.chi2_dof),
-                Err(irland::estimate::EstimateError::Outlier { chi2, dof }) => scale.observe(*chi2, *dof),
-                Err(_) => {}
-            }
+            scale.observe_result(&r);
             // The first pass over the cases is the warm-up.
             if i < CASES {
                 continue;

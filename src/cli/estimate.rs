@@ -9,13 +9,16 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
+use crate::estimate::noise::NoiseScale;
 use crate::estimate::{Estimator, EstimatorConfig, Method};
 use crate::record::frames::{is_header, parse_line};
 
 /// Output columns: `t_s,valid,x_m,y_m,z_m,yaw_rad,confidence`. `valid` is 1 when the
 /// estimator produced a pose from the frame (at least three spots identified as LEDs,
 /// the fit within its χ² gate), 0 otherwise with the pose columns empty. `confidence` is
-/// the paper's score, 0–100, of how well the spots fit the pattern's shape.
+/// the paper's score, 0–100, of how well the spots fit the pattern's shape. Positions are
+/// of the pan/tilt axes (`estimator.camera_ahead_of_axes_m` 0.025 m behind the camera);
+/// the pixel noise is found over the file as the daemon finds it in flight.
 #[derive(Debug, clap::Args)]
 pub struct EstimateArgs {
     /// Raw-frame CSV: `t_s,x1,y1,s1,…,x4,y4,s4` then optional `pan_rad,tilt_rad,roll_rad,
@@ -33,6 +36,7 @@ pub struct EstimateArgs {
 pub fn run(args: &EstimateArgs) -> anyhow::Result<()> {
     let file = std::fs::File::open(&args.input).with_context(|| format!("cannot open {}", args.input.display()))?;
     let estimator = Estimator::new(EstimatorConfig { method: args.estimator, ..EstimatorConfig::default() });
+    let mut noise = NoiseScale::default();
     let mut out: Box<dyn Write> = match &args.output {
         Some(p) => Box::new(std::io::BufWriter::new(
             std::fs::File::create(p).with_context(|| format!("cannot create {}", p.display()))?,
@@ -54,7 +58,9 @@ pub fn run(args: &EstimateArgs) -> anyhow::Result<()> {
                 continue;
             }
         };
-        match estimator.estimate(&frame.observation()) {
+        let result = estimator.estimate_with_noise(&frame.observation(), noise.factor());
+        noise.observe_result(&result);
+        match result {
             Ok(e) => writeln!(
                 out,
                 "{},1,{:.4},{:.4},{:.4},{:.4},{:.1}",

@@ -37,6 +37,16 @@ impl NoiseScale {
         (0.5 * self.log_factor2).exp()
     }
 
+    /// One frame's result: its fit's χ² if it had one (a pose, or a fit rejected by the
+    /// gate); frames without a fit say nothing about the noise.
+    pub fn observe_result(&mut self, result: &Result<super::Estimate, super::EstimateError>) {
+        match result {
+            Ok(e) => self.observe(e.chi2, e.chi2_dof),
+            Err(super::EstimateError::Outlier { chi2, dof }) => self.observe(*chi2, *dof),
+            Err(_) => {}
+        }
+    }
+
     /// One fit's χ², computed at the current factor, with `dof` degrees of freedom
     /// (residuals − pose parameters). Non-finite values are ignored.
     pub fn observe(&mut self, chi2: f64, dof: u32) {
