@@ -228,7 +228,7 @@ fn the_systemd_unit_verifies_and_is_hardened() {
     let dir = tempfile::tempdir().unwrap();
     let unit = std::fs::read_to_string("systemd/irland.service").unwrap();
     let bin = Path::new(env!("CARGO_BIN_EXE_irland"));
-    let unit = unit.replace("/usr/local/bin/irland", bin.to_str().unwrap());
+    let unit = unit.replace("/usr/bin/irland", bin.to_str().unwrap());
     let p = dir.path().join("irland.service");
     std::fs::write(&p, unit).unwrap();
     let out = Command::new("systemd-analyze").arg("verify").arg(&p).output().unwrap();

@@ -184,7 +184,7 @@ fn unit_checks(root: &Path, out: &mut Vec<Check>) {
     out.push(if installed {
         Check::ok("systemd unit irland.service installed")
     } else {
-        Check::problem("systemd unit irland.service", "not installed: systemd/irland.service to /etc/systemd/system/")
+        Check::problem("systemd unit irland.service", "not installed: sudo apt install ./irland_<version>_arm64.deb")
     });
     let wants = under(root, Path::new("/etc/systemd/system/multi-user.target.wants/irland.service"));
     out.push(if wants.exists() {
