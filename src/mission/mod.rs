@@ -976,8 +976,9 @@ impl Mission {
                 tracing::info!("lifted off at {:.0} % of the configured hover thrust", s.fraction * 100.0);
             } else {
                 let fraction = s.fraction;
-                let rise = s.deck.liftoff_rise_m(cfg.liftoff_detect_m).unwrap_or(cfg.liftoff_detect_m);
-                let on_deck = seen.zip(s.deck.known()).is_some_and(|(p, d)| p.z - d <= rise);
+                // Motors may stop only on the deck: within the configured lift-off height of
+                // it, however noisy the estimate (a noisier one releases to the pilot).
+                let on_deck = seen.zip(s.deck.known()).is_some_and(|(p, d)| p.z - d <= cfg.liftoff_detect_m);
                 if s.fraction >= s.ceiling {
                     let since = *s.at_ceiling_since_s.get_or_insert(now);
                     if now - since >= cfg.takeoff_ceiling_hold_s {

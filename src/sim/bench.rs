@@ -22,7 +22,6 @@ use super::scenario::Scenario;
 use super::world::{Contact, World, WorldParams};
 use crate::control::pan_tilt::{PanTiltConfig, PanTiltController};
 use crate::record::frames::RawFrame;
-use crate::stack::StackConfig;
 
 pub struct BenchOptions {
     pub scenario: Scenario,
@@ -62,7 +61,8 @@ fn stream_frames(
             (0.0, cfg.safe_tilt_deg.to_radians()),
         );
         let mut pan_tilt = PanTiltController::new(cfg);
-        let cam_model = StackConfig::default().estimator.camera;
+        // The camera head's own pointing loop, on the world's side: the lens as built.
+        let cam_model = super::truth::Nominal::default().camera;
         let mut pacer = irland_hal::time::Pacer::new(Duration::from_millis(4));
         while !stop.load(Ordering::Relaxed) {
             let now = origin.elapsed().as_secs_f64();

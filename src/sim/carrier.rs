@@ -152,12 +152,18 @@ impl Carrier {
 
     /// Surface height (pattern z) under a pattern-frame xy point: deck or ground.
     pub fn surface_z(&self, p_xy: Vector2<f64>) -> f64 {
+        self.surface(p_xy).0
+    }
+
+    /// Surface height (pattern z) under a pattern-frame xy point, and whether it is the
+    /// deck (else the ground).
+    pub fn surface(&self, p_xy: Vector2<f64>) -> (f64, bool) {
         let on_deck =
             (0.0..=self.params.deck_length_m).contains(&p_xy.x) && p_xy.y.abs() <= 0.5 * self.params.deck_width_m;
         if on_deck {
-            -self.params.pattern_height_above_deck_m
+            (-self.params.pattern_height_above_deck_m, true)
         } else {
-            -self.pattern_height_m()
+            (-self.pattern_height_m(), false)
         }
     }
 }

@@ -108,33 +108,6 @@ pub struct Spread {
 }
 
 impl Spread {
-    /// No spread: every value nominal (ranges collapse onto the nominal value).
-    pub const NONE: Spread = Spread {
-        start_offset_m: 0.0,
-        start_yaw_deg: 0.0,
-        carrier_speed_factor: 0.0,
-        carrier_wander: 0.0,
-        battery_soc: (1.0, 1.0),
-        mass_kg: (0.68, 0.68),
-        attitude_tau: 0.0,
-        attitude_gain: 0.0,
-        trim_deg: 0.0,
-        imu_bias_deg: 0.0,
-        heading_drift_dps: (0.0, 0.0),
-        focal: 0.0,
-        principal_px: 0.0,
-        k1: (0.0, 0.0),
-        led_mm: 0.0,
-        camera_offset_m: (0.025, 0.025),
-        camera_offset_side_m: 0.0,
-        servo_offset_deg: 0.0,
-        servo_dead_band_deg: (0.0, 0.0),
-        pixel_noise_factor: (1.0, 1.0),
-        pixel_lock_px: (0.0, 0.0),
-        command_latency_ms: (0.0, 0.0),
-        command_jitter_ms: 0.0,
-    };
-
     /// The realistic world's spread.
     pub const REALISTIC: Spread = Spread {
         start_offset_m: 0.02,
@@ -197,40 +170,19 @@ pub struct HeldNominal {
 }
 
 impl HeldNominal {
-    /// Zeroes the spread of every part held nominal.
-    fn hold(&self, s: &mut Spread) {
-        let n = Spread::NONE;
-        if self.start {
-            (s.start_offset_m, s.start_yaw_deg) = (n.start_offset_m, n.start_yaw_deg);
+    /// Switches off the world's disturbances that are held nominal.
+    pub fn hold_disturbances(&self, params: &mut super::world::WorldParams) {
+        if self.sway {
+            (params.pattern_sway_deg, params.carrier_vibration_deg) = (0.0, 0.0);
         }
-        if self.carrier {
-            (s.carrier_speed_factor, s.carrier_wander) = (n.carrier_speed_factor, n.carrier_wander);
+        if self.reflections {
+            params.near_reflection_rate = 0.0;
         }
-        if self.mass {
-            (s.mass_kg, s.battery_soc) = (n.mass_kg, n.battery_soc);
+        if self.downwash {
+            (params.downwash_lateral, params.downwash_thrust_noise) = (0.0, 0.0);
         }
-        if self.attitude {
-            (s.attitude_tau, s.attitude_gain) = (n.attitude_tau, n.attitude_gain);
-        }
-        if self.trim {
-            s.trim_deg = n.trim_deg;
-        }
-        if self.imu {
-            (s.imu_bias_deg, s.heading_drift_dps) = (n.imu_bias_deg, n.heading_drift_dps);
-        }
-        if self.camera {
-            (s.focal, s.principal_px, s.k1, s.led_mm) = (n.focal, n.principal_px, n.k1, n.led_mm);
-        }
-        if self.mount {
-            s.camera_offset_m = n.camera_offset_m;
-            s.camera_offset_side_m = n.camera_offset_side_m;
-            (s.servo_offset_deg, s.servo_dead_band_deg) = (n.servo_offset_deg, n.servo_dead_band_deg);
-        }
-        if self.pixel {
-            (s.pixel_noise_factor, s.pixel_lock_px) = (n.pixel_noise_factor, n.pixel_lock_px);
-        }
-        if self.latency {
-            (s.command_latency_ms, s.command_jitter_ms) = (n.command_latency_ms, n.command_jitter_ms);
+        if self.ground_torque {
+            params.quad.attitude_stiffness_nm_per_rad = f64::INFINITY;
         }
     }
 }
@@ -310,16 +262,15 @@ impl FlightTruth {
         if scenario.world.model == WorldModel::Ideal {
             return t;
         }
-        let mut s = Spread::REALISTIC;
-        scenario.world.nominal.hold(&mut s);
-        let mut sym = |half: f64| if half > 0.0 { rng.random_range(-half..=half) } else { 0.0 };
+        // Every value is drawn, held or not, so that holding one part nominal leaves the
+        // others' draws (and so the rest of the flight's world) as they were.
+        let s = Spread::REALISTIC;
+        let mut sym = |half: f64| rng.random_range(-half..=half);
         let offset = Vector2::new(sym(s.start_offset_m), sym(s.start_offset_m));
         let yaw = sym(s.start_yaw_deg).to_radians();
         let speed = 1.0 + sym(s.carrier_speed_factor);
-        let tau = 1.0 + sym(s.attitude_tau);
-        let tau_pitch = 1.0 + sym(s.attitude_tau);
-        let gain = 1.0 + sym(s.attitude_gain);
-        let gain_pitch = 1.0 + sym(s.attitude_gain);
+        let tau = (1.0 + sym(s.attitude_tau), 1.0 + sym(s.attitude_tau));
+        let gain = (1.0 + sym(s.attitude_gain), 1.0 + sym(s.attitude_gain));
         let trim = (sym(s.trim_deg).to_radians(), sym(s.trim_deg).to_radians());
         let focal = 1.0 + sym(s.focal);
         let pp = (sym(s.principal_px), sym(s.principal_px));
@@ -327,44 +278,62 @@ impl FlightTruth {
         let leds = nominal.leds_m.map(|p| p + Vector3::new(sym(1e-3), sym(1e-3), sym(1e-3)) * s.led_mm);
         let side = (sym(s.camera_offset_side_m), sym(s.camera_offset_side_m));
         let servo = (sym(s.servo_offset_deg).to_radians(), sym(s.servo_offset_deg).to_radians());
+        let heading = rng.random_range(0.0..std::f64::consts::TAU);
+        let soc = (scenario.world.battery_start >= 1.0).then(|| rng.random_range(s.battery_soc.0..=s.battery_soc.1));
+        let mass = (scenario.world.mass_kg <= 0.0).then(|| rng.random_range(s.mass_kg.0..=s.mass_kg.1));
         let bias = Normal::new(0.0, s.imu_bias_deg.to_radians()).expect("σ > 0");
-        t.model = WorldModel::Realistic;
-        t.start_offset_m = offset;
-        t.start_yaw_rad = yaw;
-        t.carrier_speed_factor = speed;
-        t.carrier_wander = s.carrier_wander;
-        t.carrier_heading_rad = rng.random_range(0.0..std::f64::consts::TAU);
-        if scenario.world.battery_start >= 1.0 {
-            t.battery_soc = rng.random_range(s.battery_soc.0..=s.battery_soc.1);
-        }
-        if scenario.world.mass_kg <= 0.0 {
-            t.quad.mass_kg = rng.random_range(s.mass_kg.0..=s.mass_kg.1);
-        }
-        t.quad.roll_tau_s *= tau;
-        t.quad.pitch_tau_s *= tau_pitch;
-        t.quad.roll_gain *= gain;
-        t.quad.pitch_gain *= gain_pitch;
-        t.quad.roll_trim_rad = trim.0;
-        t.quad.pitch_trim_rad = trim.1;
-        t.imu_bias_rad = (bias.sample(rng).clamp(-0.02, 0.02), bias.sample(rng).clamp(-0.02, 0.02));
+        let imu_bias = (bias.sample(rng).clamp(-0.02, 0.02), bias.sample(rng).clamp(-0.02, 0.02));
         let drift = rng.random_range(s.heading_drift_dps.0..=s.heading_drift_dps.1).to_radians();
-        t.heading_drift_rps = if rng.random_bool(0.5) { drift } else { -drift };
-        t.camera.focal_px *= focal;
-        t.camera.principal_u_px += pp.0;
-        t.camera.principal_v_px += pp.1;
-        t.camera.k1 = k1;
-        t.leds_m = leds;
-        t.camera_offset_m = Vector3::new(side.0, side.1, rng.random_range(s.camera_offset_m.0..=s.camera_offset_m.1));
-        t.pan_offset_rad = servo.0;
-        t.tilt_offset_rad = servo.1;
-        t.servo_dead_band_deg = rng.random_range(s.servo_dead_band_deg.0..=s.servo_dead_band_deg.1);
-        t.pixel_noise_px =
-            scenario.camera.pixel_noise_px * rng.random_range(s.pixel_noise_factor.0..=s.pixel_noise_factor.1);
-        t.pixel_lock_px = rng.random_range(s.pixel_lock_px.0..=s.pixel_lock_px.1);
-        t.pixel_lock_phase =
-            (rng.random_range(0.0..std::f64::consts::TAU), rng.random_range(0.0..std::f64::consts::TAU));
-        t.command_latency_s = rng.random_range(s.command_latency_ms.0..=s.command_latency_ms.1) / 1000.0;
-        t.command_jitter_s = s.command_jitter_ms / 1000.0;
+        let drift = if rng.random_bool(0.5) { drift } else { -drift };
+        let ahead = rng.random_range(s.camera_offset_m.0..=s.camera_offset_m.1);
+        let dead_band = rng.random_range(s.servo_dead_band_deg.0..=s.servo_dead_band_deg.1);
+        let noise = rng.random_range(s.pixel_noise_factor.0..=s.pixel_noise_factor.1);
+        let lock = rng.random_range(s.pixel_lock_px.0..=s.pixel_lock_px.1);
+        let phase = (rng.random_range(0.0..std::f64::consts::TAU), rng.random_range(0.0..std::f64::consts::TAU));
+        let latency = rng.random_range(s.command_latency_ms.0..=s.command_latency_ms.1) / 1000.0;
+
+        let h = scenario.world.nominal;
+        t.model = WorldModel::Realistic;
+        t.carrier_heading_rad = heading;
+        if !h.start {
+            (t.start_offset_m, t.start_yaw_rad) = (offset, yaw);
+        }
+        if !h.carrier {
+            (t.carrier_speed_factor, t.carrier_wander) = (speed, s.carrier_wander);
+        }
+        if !h.mass {
+            t.battery_soc = soc.unwrap_or(t.battery_soc);
+            t.quad.mass_kg = mass.unwrap_or(t.quad.mass_kg);
+        }
+        if !h.attitude {
+            (t.quad.roll_tau_s, t.quad.pitch_tau_s) = (t.quad.roll_tau_s * tau.0, t.quad.pitch_tau_s * tau.1);
+            (t.quad.roll_gain, t.quad.pitch_gain) = (t.quad.roll_gain * gain.0, t.quad.pitch_gain * gain.1);
+        }
+        if !h.trim {
+            (t.quad.roll_trim_rad, t.quad.pitch_trim_rad) = trim;
+        }
+        if !h.imu {
+            (t.imu_bias_rad, t.heading_drift_rps) = (imu_bias, drift);
+        }
+        if !h.camera {
+            t.camera.focal_px *= focal;
+            t.camera.principal_u_px += pp.0;
+            t.camera.principal_v_px += pp.1;
+            t.camera.k1 = k1;
+            t.leds_m = leds;
+        }
+        if !h.mount {
+            t.camera_offset_m = Vector3::new(side.0, side.1, ahead);
+            (t.pan_offset_rad, t.tilt_offset_rad) = servo;
+            t.servo_dead_band_deg = dead_band;
+        }
+        if !h.pixel {
+            t.pixel_noise_px *= noise;
+            (t.pixel_lock_px, t.pixel_lock_phase) = (lock, phase);
+        }
+        if !h.latency {
+            (t.command_latency_s, t.command_jitter_s) = (latency, s.command_jitter_ms / 1000.0);
+        }
         t
     }
 

@@ -174,20 +174,7 @@ impl World {
     pub fn new(scenario: &Scenario, params: WorldParams, seed: u64) -> (World, Devices) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut params = params;
-        let held = scenario.world.nominal;
-        if held.sway {
-            (params.pattern_sway_deg, params.carrier_vibration_deg) = (0.0, 0.0);
-        }
-        if held.reflections {
-            params.near_reflection_rate = 0.0;
-        }
-        if held.downwash {
-            params.downwash_lateral = 0.0;
-            params.downwash_thrust_noise = 0.0;
-        }
-        if held.ground_torque {
-            params.quad.attitude_stiffness_nm_per_rad = f64::INFINITY;
-        }
+        scenario.world.nominal.hold_disturbances(&mut params);
         let truth = FlightTruth::draw(scenario, &params.nominal, params.quad, &mut rng);
         let mut carrier = Carrier::new(params.carrier, scenario.carrier);
         carrier.set_heading(truth.carrier_heading_rad);
@@ -371,8 +358,7 @@ impl World {
 
     fn skid_height(&self) -> (f64, bool) {
         let p = self.carrier.world_to_pattern(&self.quad.position_w);
-        let surface = self.carrier.surface_z(Vector2::new(p.x, p.y));
-        let on_deck = surface > -self.carrier.pattern_height_m() + 1e-9;
+        let (surface, on_deck) = self.carrier.surface(Vector2::new(p.x, p.y));
         (p.z - self.flight_truth.camera_height_above_skids_m - surface, on_deck)
     }
 
@@ -415,8 +401,7 @@ impl World {
         );
         [Vector3::new(l, w, h), Vector3::new(-l, w, h), Vector3::new(l, -w, h), Vector3::new(-l, -w, h)].map(|b| {
             let p = self.carrier.world_to_pattern(&(self.quad.position_w + r * b));
-            let surface = self.carrier.surface_z(Vector2::new(p.x, p.y));
-            let deck = surface > -self.carrier.pattern_height_m() + 1e-9;
+            let (surface, deck) = self.carrier.surface(Vector2::new(p.x, p.y));
             (p, p.z - surface, deck)
         })
     }
