@@ -484,6 +484,14 @@ impl Config {
                 return bad(&format!("{k}.pulse_min_us"), e.into());
             }
         }
+        for (k, c) in [("servos.pan", &self.servos.pan), ("servos.tilt", &self.servos.tilt)] {
+            if !(c.pot_deg_per_volt.is_finite() && c.pot_deg_per_volt != 0.0 && c.pot_volts_at_neutral.is_finite()) {
+                return bad(
+                    &format!("{k}.pot_deg_per_volt"),
+                    "the potentiometer needs a finite, non-zero scale (negative: wired the other way)".into(),
+                );
+            }
+        }
         if !(10.0..=400.0).contains(&self.servos.rate_hz) {
             return bad("servos.rate_hz", format!("{} Hz is outside 10–400", self.servos.rate_hz));
         }

@@ -43,15 +43,18 @@ impl Shared {
         let mut model = self.model.lock().unwrap_or_else(|p| p.into_inner());
         let measured = match servos.command(pan, tilt, now_s).and_then(|_| servos.measured(now_s)) {
             Ok(a) => {
-                model.follow((a.pan_rad, a.tilt_rad), now_s);
+                model.follow((a.pan_rad, a.tilt_rad), a.t_sample_s);
                 a
             }
             Err(err) => {
                 if self.errors.fetch_add(1, Ordering::Relaxed).is_multiple_of(100) {
                     tracing::warn!(error = %err, "servo write/read failed: the servo model stands in for the feedback");
                 }
-                let (pan_rad, tilt_rad) = model.read((pan, tilt), now_s).unwrap_or((pan, tilt));
-                ServoAngles { t_sample_s: now_s, pan_rad, tilt_rad }
+                model.read((pan, tilt), now_s).unwrap_or(ServoAngles {
+                    t_sample_s: now_s,
+                    pan_rad: pan,
+                    tilt_rad: tilt,
+                })
             }
         };
         let mut latest = self.measured.lock().unwrap_or_else(|p| p.into_inner());

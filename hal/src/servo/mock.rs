@@ -8,7 +8,7 @@ use std::time::Duration;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{AngleFeedback, PwmOutput, ServoCalibration, ServoError};
+use super::{AngleFeedback, PwmOutput, ServoAngles, ServoCalibration, ServoError};
 use crate::time::Seconds;
 
 #[derive(Debug)]
@@ -133,13 +133,13 @@ impl PwmOutput for MockPwm {
 }
 
 impl AngleFeedback for MockServos {
-    fn read(&mut self, _commanded: (f64, f64), now_s: Seconds) -> Result<(f64, f64), ServoError> {
+    fn read(&mut self, _commanded: (f64, f64), now_s: Seconds) -> Result<ServoAngles, ServoError> {
         use rand_distr::{Distribution, Normal};
         let mut s = self.state.lock().unwrap_or_else(|e| e.into_inner());
         s.advance(now_s);
         let n = Normal::new(0.0, s.noise_rad.max(1e-12)).expect("positive σ");
         let (p, t) = s.frozen_feedback.unwrap_or((s.axes[0].angle_rad, s.axes[1].angle_rad));
-        Ok((p + n.sample(&mut s.rng), t + n.sample(&mut s.rng)))
+        Ok(ServoAngles { t_sample_s: now_s, pan_rad: p + n.sample(&mut s.rng), tilt_rad: t + n.sample(&mut s.rng) })
     }
 }
 

@@ -1,5 +1,6 @@
 //! Pan/tilt servos: angle ↔ pulse calibration, PWM backends, and angle feedback.
 
+pub mod ads1115_emulator;
 pub mod feedback;
 pub mod mock;
 pub mod pwm;
@@ -123,12 +124,13 @@ pub trait PwmOutput: Send {
 
 /// A source of measured servo angles.
 pub trait AngleFeedback: Send {
-    /// Measured (pan, tilt) in radians; `commanded` helps models without a sensor.
-    fn read(&mut self, commanded: (f64, f64), now_s: Seconds) -> Result<(f64, f64), ServoError>;
+    /// Measured angles, stamped when the sensor sampled them (a read that begins at
+    /// `now_s` may sample later); `commanded` helps models without a sensor.
+    fn read(&mut self, commanded: (f64, f64), now_s: Seconds) -> Result<ServoAngles, ServoError>;
 }
 
 impl AngleFeedback for Box<dyn AngleFeedback> {
-    fn read(&mut self, commanded: (f64, f64), now_s: Seconds) -> Result<(f64, f64), ServoError> {
+    fn read(&mut self, commanded: (f64, f64), now_s: Seconds) -> Result<ServoAngles, ServoError> {
         (**self).read(commanded, now_s)
     }
 }
@@ -192,8 +194,7 @@ impl<P: PwmOutput, F: AngleFeedback> PanTilt for ServoPanTilt<P, F> {
     }
 
     fn measured(&mut self, now_s: Seconds) -> Result<ServoAngles, ServoError> {
-        let (pan_rad, tilt_rad) = self.feedback.read(self.commanded, now_s)?;
-        Ok(ServoAngles { t_sample_s: now_s, pan_rad, tilt_rad })
+        self.feedback.read(self.commanded, now_s)
     }
 
     fn safe_pose(&mut self, now_s: Seconds) -> Result<(), ServoError> {
