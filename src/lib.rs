@@ -7,6 +7,7 @@
 //! loop around it that the daemon, the simulator, replay and the tests all drive), [`sim`]
 //! (the simulated world).
 
+pub mod bench;
 pub mod cli;
 pub mod config;
 pub mod control;

@@ -21,6 +21,7 @@ fn main() -> std::process::ExitCode {
         Command::Plot(a) => irland::cli::plot::run(a),
         Command::Hil(a) => irland::cli::hil::run(a),
         Command::Gcs(a) => irland::cli::gcs::gcs(a),
+        Command::CheckAxes(a) => irland::cli::check_axes::check_axes(a),
         // Their exit codes say more than success or failure.
         Command::Replay(a) => return irland::cli::replay::run(a),
         Command::Doctor(a) => return irland::cli::doctor::doctor(a),

@@ -344,3 +344,46 @@ async fn doctor_passes_a_prepared_board_and_finds_the_autopilot_on_its_port() {
     assert!(text.contains("sudo chmod 0640 /etc/irland/mavlink.key"), "{text}");
     assert!(text.contains("sudo usermod -aG dialout irland"), "{text}");
 }
+
+#[test]
+fn check_axes_takes_answers_from_a_file_and_writes_the_flags_they_imply() {
+    let _guard = real_time();
+    let dir = tempfile::tempdir().unwrap();
+    let answers = dir.path().join("answers.txt");
+    // Everything the other way: the camera turned right and up, the rear and the right
+    // motors sped up, and the faster yaw pair is the counter-clockwise one.
+    std::fs::write(&answers, "right\nup\nprops off\nrear\nright\nleft-right\nfront-rear\n").unwrap();
+    let snippet = dir.path().join("axes.toml");
+    let out = irland()
+        .args(["check-axes", "--config", "config/sim.toml", "--skip", "imu", "--step-s", "0.2"])
+        .arg("--answers")
+        .arg(&answers)
+        .arg("--output")
+        .arg(&snippet)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("motors ON"), "the motors ran for the stick steps: {stdout}");
+    let text = std::fs::read_to_string(&snippet).unwrap();
+    let cfg = irland::config::Config::parse(&text, "axes.toml", &[]).unwrap();
+    assert!(cfg.servos.pan.reversed && cfg.servos.tilt.reversed, "{text}");
+    let s = cfg.control.sticks;
+    assert!(s.invert_pitch && s.invert_roll && s.invert_yaw, "{text}");
+    assert!(!text.contains("invert_imu"), "the skipped IMU part writes nothing: {text}");
+
+    // Input that runs out is a stop, not a guess, and writes no snippet.
+    std::fs::write(&answers, "left\n").unwrap();
+    std::fs::remove_file(&snippet).unwrap();
+    let out = irland()
+        .args(["check-axes", "--config", "config/sim.toml", "--skip", "imu", "--skip", "sticks"])
+        .arg("--answers")
+        .arg(&answers)
+        .arg("--output")
+        .arg(&snippet)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("end of input"));
+    assert!(!snippet.exists());
+}

@@ -1,6 +1,7 @@
 //! The command-line interface: one module per subcommand; `main.rs` only parses and
 //! dispatches.
 
+pub mod check_axes;
 pub mod doctor;
 pub mod estimate;
 pub mod gcs;
@@ -32,6 +33,10 @@ pub enum Command {
     /// Check what the board provides for the config (devices, permissions, the unit, the
     /// user); one line per check with the fix; exit 0 only when nothing is missing.
     Doctor(doctor::DoctorArgs),
+    /// The props-off bench procedure: tilt and turn the vehicle, watch the servos and the
+    /// motors, and get the IMU and stick sign flags and the servo calibration as a config
+    /// snippet.
+    CheckAxes(check_axes::CheckAxesArgs),
     /// Monte-Carlo flights in simulated time.
     Sim(sim::SimArgs),
     /// Run the pose estimator over recorded raw frames.

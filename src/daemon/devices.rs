@@ -164,28 +164,26 @@ fn feedback(cfg: &Config, sim: Option<&SimDevices>) -> Result<Box<dyn AngleFeedb
     })
 }
 
-/// Opens every backend and starts the device threads and the autopilot link.
-pub fn open(cfg: &Config, origin: Instant) -> Result<Opened, DeviceError> {
-    preflight(cfg)?;
-    let sim_parts = if cfg.uses_sim() {
-        let scenario = Scenario::load(&cfg.sim.scenario).map_err(|e| DeviceError::Open {
-            what: "scenario",
-            path: cfg.sim.scenario.clone(),
-            source: e.into(),
-        })?;
-        let (world, devices) = World::new(&scenario, WorldParams::default(), cfg.sim.seed);
-        Some((world, devices))
-    } else {
-        None
-    };
-    let sim_devices = sim_parts.as_ref().map(|(_, d)| d.clone());
+/// The simulated world when any backend is simulated (the scenario the config names).
+fn sim_world(cfg: &Config) -> Result<Option<(World, SimDevices)>, DeviceError> {
+    if !cfg.uses_sim() {
+        return Ok(None);
+    }
+    let scenario = Scenario::load(&cfg.sim.scenario).map_err(|e| DeviceError::Open {
+        what: "scenario",
+        path: cfg.sim.scenario.clone(),
+        source: e.into(),
+    })?;
+    Ok(Some(World::new(&scenario, WorldParams::default(), cfg.sim.seed)))
+}
 
-    // Servos first: their driver moves them to the safe pose at once.
-    let servos = match (cfg.servos.backend, sim_devices.as_ref()) {
+/// Starts the servo driver for `[servos]`; it moves the servos to the safe pose at once.
+fn open_servos(cfg: &Config, sim_devices: Option<&SimDevices>, origin: Instant) -> Result<ServoDriver, DeviceError> {
+    Ok(match (cfg.servos.backend, sim_devices) {
         (ServoBackend::Sim, Some(d)) => ServoDriver::spawn_task(sim_servos(cfg, d)?, cfg.servos.rate_hz, origin),
         (ServoBackend::Sim, None) => unreachable!("uses_sim() is true for a sim servo backend"),
         (ServoBackend::Sysfs, _) => {
-            let fb = feedback(cfg, sim_devices.as_ref())?;
+            let fb = feedback(cfg, sim_devices)?;
             let open = |ch| SysfsPwm::open(&cfg.servos.sysfs_root, cfg.servos.sysfs_chip, ch);
             let err = |e: irland_hal::servo::ServoError| DeviceError::Open {
                 what: "PWM",
@@ -201,7 +199,7 @@ pub fn open(cfg: &Config, origin: Instant) -> Result<Opened, DeviceError> {
             ServoDriver::spawn_thread(pair, cfg.servos.rate_hz, origin.into_std())?
         }
         (ServoBackend::Rppal, _) => {
-            let fb = feedback(cfg, sim_devices.as_ref())?;
+            let fb = feedback(cfg, sim_devices)?;
             let neutral =
                 |c: &crate::config::ServoCalibrationConfig| Duration::from_secs_f64(c.pulse_neutral_us * 1e-6);
             let err = |e: irland_hal::servo::ServoError| DeviceError::Open {
@@ -214,7 +212,80 @@ pub fn open(cfg: &Config, origin: Instant) -> Result<Opened, DeviceError> {
             let tilt = RppalPwm::open(chip, cfg.servos.tilt_channel as u8, neutral(&cfg.servos.tilt)).map_err(err)?;
             ServoDriver::spawn_thread(servo_pair(cfg, pan, tilt, fb), cfg.servos.rate_hz, origin.into_std())?
         }
-    };
+    })
+}
+
+/// Starts the autopilot link for `[autopilot]`.
+fn open_autopilot(cfg: &Config, sim_devices: Option<&SimDevices>, origin: Instant) -> LinkHandle {
+    match cfg.autopilot.backend {
+        AutopilotBackend::Asctec => {
+            let (port, baud) = (cfg.autopilot.port.clone(), cfg.autopilot.baud);
+            spawn_link(
+                move || {
+                    let (port, baud) = (port.clone(), baud);
+                    async move {
+                        use tokio_serial::{DataBits, FlowControl, Parity, SerialPortBuilderExt, StopBits};
+                        // The AscTec HL serial port: 8N1, no flow control (set, not assumed).
+                        tokio_serial::new(&port, baud)
+                            .data_bits(DataBits::Eight)
+                            .parity(Parity::None)
+                            .stop_bits(StopBits::One)
+                            .flow_control(FlowControl::None)
+                            .open_native_async()
+                            .map_err(std::io::Error::other)
+                    }
+                },
+                cfg,
+                origin,
+            )
+        }
+        AutopilotBackend::Sim => {
+            let core: Arc<Mutex<EmulatorCore>> =
+                sim_devices.expect("sim autopilot implies a sim world").autopilot.clone();
+            let t0 = origin;
+            spawn_link(
+                move || {
+                    let core = core.clone();
+                    async move {
+                        let (host, vehicle) = tokio::io::duplex(4096);
+                        tokio::spawn(async move {
+                            let _ = irland_hal::asctec::emulator::serve(vehicle, core, t0).await;
+                        });
+                        Ok(host)
+                    }
+                },
+                cfg,
+                origin,
+            )
+        }
+    }
+}
+
+/// What the props-off bench procedure drives: the servos and the autopilot (no camera).
+pub struct BenchDevices {
+    pub servos: ServoDriver,
+    pub autopilot: LinkHandle,
+    pub sim: Option<SimWorld>,
+}
+
+/// Opens the servos and the autopilot link, checked as [`open`] checks them.
+pub fn open_bench(cfg: &Config, origin: Instant) -> Result<BenchDevices, DeviceError> {
+    preflight(cfg)?;
+    let sim_parts = sim_world(cfg)?;
+    let sim_devices = sim_parts.as_ref().map(|(_, d)| d.clone());
+    let servos = open_servos(cfg, sim_devices.as_ref(), origin)?;
+    let autopilot = open_autopilot(cfg, sim_devices.as_ref(), origin);
+    let sim = sim_parts.map(|(world, devices)| SimWorld::spawn(world, devices, origin));
+    Ok(BenchDevices { servos, autopilot, sim })
+}
+
+/// Opens every backend and starts the device threads and the autopilot link.
+pub fn open(cfg: &Config, origin: Instant) -> Result<Opened, DeviceError> {
+    preflight(cfg)?;
+    let sim_parts = sim_world(cfg)?;
+    let sim_devices = sim_parts.as_ref().map(|(_, d)| d.clone());
+    // Servos first: their driver moves them to the safe pose at once.
+    let servos = open_servos(cfg, sim_devices.as_ref(), origin)?;
 
     let (tx, frames) = mpsc::channel(16);
     let flips = AxisFlips { flip_u: cfg.camera.flip_u, flip_v: cfg.camera.flip_v };
@@ -252,48 +323,7 @@ pub fn open(cfg: &Config, origin: Instant) -> Result<Opened, DeviceError> {
         }
     };
 
-    let autopilot = match cfg.autopilot.backend {
-        AutopilotBackend::Asctec => {
-            let (port, baud) = (cfg.autopilot.port.clone(), cfg.autopilot.baud);
-            spawn_link(
-                move || {
-                    let (port, baud) = (port.clone(), baud);
-                    async move {
-                        use tokio_serial::{DataBits, FlowControl, Parity, SerialPortBuilderExt, StopBits};
-                        // The AscTec HL serial port: 8N1, no flow control (set, not assumed).
-                        tokio_serial::new(&port, baud)
-                            .data_bits(DataBits::Eight)
-                            .parity(Parity::None)
-                            .stop_bits(StopBits::One)
-                            .flow_control(FlowControl::None)
-                            .open_native_async()
-                            .map_err(std::io::Error::other)
-                    }
-                },
-                cfg,
-                origin,
-            )
-        }
-        AutopilotBackend::Sim => {
-            let core: Arc<Mutex<EmulatorCore>> =
-                sim_devices.as_ref().expect("sim autopilot implies a sim world").autopilot.clone();
-            let t0 = origin;
-            spawn_link(
-                move || {
-                    let core = core.clone();
-                    async move {
-                        let (host, vehicle) = tokio::io::duplex(4096);
-                        tokio::spawn(async move {
-                            let _ = irland_hal::asctec::emulator::serve(vehicle, core, t0).await;
-                        });
-                        Ok(host)
-                    }
-                },
-                cfg,
-                origin,
-            )
-        }
-    };
+    let autopilot = open_autopilot(cfg, sim_devices.as_ref(), origin);
 
     let sim = sim_parts.map(|(world, devices)| SimWorld::spawn(world, devices, origin));
 

@@ -34,6 +34,45 @@ pub struct EmulatorConfig {
     pub command_latency_s: f64,
     /// A uniform jitter of ± this much on the latency, drawn per command.
     pub command_jitter_s: f64,
+    /// Which way this firmware's IMU angles and sticks count.
+    pub axes: AxisSigns,
+}
+
+/// The sign conventions of one low-level firmware, against irland's (roll positive right
+/// side down, pitch positive nose up, yaw counter-clockwise seen from above). The protocol
+/// documentation does not state them and the public drivers disagree
+/// (`ref/asctec-hl-protocol.md` §9.3), so each axis can count either way; a flag set means
+/// the firmware counts that axis the other way round.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct AxisSigns {
+    /// IMU_CALCDATA's `angle_roll` is positive left side down.
+    pub imu_roll_flipped: bool,
+    /// `angle_nick` is positive nose down.
+    pub imu_pitch_flipped: bool,
+    /// `angle_yaw` counts clockwise.
+    pub imu_yaw_flipped: bool,
+    /// A positive pitch stick pitches the nose down.
+    pub stick_pitch_flipped: bool,
+    /// A positive roll stick rolls left side down.
+    pub stick_roll_flipped: bool,
+    /// A positive yaw stick turns clockwise.
+    pub stick_yaw_flipped: bool,
+}
+
+fn signed(flipped: bool, v: f64) -> f64 {
+    if flipped {
+        -v
+    } else {
+        v
+    }
+}
+
+fn signed_stick(flipped: bool, v: i16) -> i16 {
+    if flipped {
+        v.saturating_neg()
+    } else {
+        v
+    }
 }
 
 impl Default for EmulatorConfig {
@@ -45,6 +84,7 @@ impl Default for EmulatorConfig {
             gesture_firmware: GestureFirmware::Directional,
             command_latency_s: 0.0,
             command_jitter_s: 0.0,
+            axes: AxisSigns::default(),
         }
     }
 }
@@ -105,7 +145,9 @@ pub struct VehicleState {
     pub climb_mps: f64,
 }
 
-/// The stick values in effect, after the serial/RC selection.
+/// The stick values in effect, after the serial/RC selection, in irland's sense of each
+/// axis whatever the firmware's convention ([`AxisSigns`]): what the attitude controller
+/// does, not the bytes it was sent.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct EffectiveSticks {
     /// Pitch stick.
@@ -294,10 +336,11 @@ impl EmulatorCore {
         }
         if mask & poll::IMU_CALCDATA != 0 {
             let mdeg = |r: f64| (r.to_degrees() * 1000.0).round() as i32;
+            let a = self.cfg.axes;
             let imu = ImuCalcData {
-                angle_nick_mdeg: mdeg(v.pitch_rad),
-                angle_roll_mdeg: mdeg(v.roll_rad),
-                angle_yaw_mdeg: mdeg(v.yaw_rad.rem_euclid(std::f64::consts::TAU)),
+                angle_nick_mdeg: mdeg(signed(a.imu_pitch_flipped, v.pitch_rad)),
+                angle_roll_mdeg: mdeg(signed(a.imu_roll_flipped, v.roll_rad)),
+                angle_yaw_mdeg: mdeg(signed(a.imu_yaw_flipped, v.yaw_rad).rem_euclid(std::f64::consts::TAU)),
                 height_mm: (v.height_m * 1000.0).round() as i32,
                 dheight_mmps: (v.climb_mps * 1000.0).round() as i32,
                 acc_z_calib: 10000,
@@ -354,6 +397,7 @@ impl EmulatorCore {
         }
     }
 
+    /// The stick values in effect as the firmware received them (the gesture reads these).
     fn sticks_at(&self, now_s: f64) -> EffectiveSticks {
         let rc = EffectiveSticks { thrust: self.cfg.rc_thrust, motors_on: self.motors_on, ..Default::default() };
         match self.applied {
@@ -377,7 +421,13 @@ impl EmulatorCore {
         while self.in_flight.front().is_some_and(|(t, _)| *t <= now_s) {
             self.applied = self.in_flight.pop_front().map(|(_, c)| c);
         }
-        self.sticks_at(now_s)
+        let (s, a) = (self.sticks_at(now_s), self.cfg.axes);
+        EffectiveSticks {
+            pitch: signed_stick(a.stick_pitch_flipped, s.pitch),
+            roll: signed_stick(a.stick_roll_flipped, s.roll),
+            yaw: signed_stick(a.stick_yaw_flipped, s.yaw),
+            ..s
+        }
     }
 
     /// Stops the motors at once (crash or touchdown of the simulated vehicle).
@@ -429,6 +479,36 @@ mod tests {
         core.serial_switch_on = false;
         let s = core.effective_sticks(0.02);
         assert_eq!((s.pitch, s.thrust), (0, 1000));
+    }
+
+    #[test]
+    fn a_firmware_with_other_signs_reports_and_acts_the_other_way_but_gestures_on_raw_sticks() {
+        let axes = AxisSigns {
+            imu_roll_flipped: true,
+            imu_yaw_flipped: true,
+            stick_pitch_flipped: true,
+            stick_yaw_flipped: true,
+            ..Default::default()
+        };
+        let mut core = EmulatorCore::new(EmulatorConfig { axes, ..Default::default() }, 1);
+        core.vehicle.roll_rad = 0.2;
+        core.vehicle.pitch_rad = 0.1;
+        core.vehicle.yaw_rad = 0.5;
+        let mut dec = VehicleDecoder::default();
+        let mut out = core.receive(&encode_poll(poll::IMU_CALCDATA), 0.0);
+        let Some(VehicleMessage::ImuCalc(imu)) = dec.decode(&mut out) else { panic!("no IMU_CALCDATA") };
+        assert_eq!(imu.angle_roll_mdeg, -(0.2f64.to_degrees() * 1000.0).round() as i32);
+        assert_eq!(imu.angle_nick_mdeg, (0.1f64.to_degrees() * 1000.0).round() as i32);
+        assert_eq!(imu.angle_yaw_mdeg, ((std::f64::consts::TAU - 0.5).to_degrees() * 1000.0).round() as i32);
+        let c = CtrlInput { pitch: 300, roll: -400, yaw: 50, thrust: 2500, ctrl: ctrl::ALL_AXES };
+        send(&mut core, c, 0.0);
+        let s = core.effective_sticks(0.01);
+        assert_eq!((s.pitch, s.roll, s.yaw), (-300, -400, -50), "pitch and yaw act the other way");
+        // The start gesture is yaw −2047 as sent, whatever the yaw stick's sense in flight.
+        for i in 0..=60 {
+            send(&mut core, CtrlInput { yaw: -2047, thrust: 0, ctrl: ctrl::ALL_AXES, ..c }, 0.02 + i as f64 * 0.01);
+        }
+        assert!(core.motors_on());
     }
 
     #[test]
