@@ -99,7 +99,7 @@ impl State {
             self.torn_reads -= 1;
         }
         let data = self.data(&self.blobs);
-        let old = self.data(&self.previous_blobs);
+        let old = if torn { self.data(&self.previous_blobs) } else { Vec::new() };
         for (i, out) in buf.iter_mut().enumerate() {
             let reg = self.pointer.wrapping_add(i as u8);
             *out = if (Register::DATA + 1..=Register::DATA + 36).contains(&reg) {
