@@ -249,6 +249,16 @@ pub enum VehicleMessage {
 fn i16_at(p: &[u8], o: usize) -> i16 {
     i16::from_le_bytes([p[o], p[o + 1]])
 }
+/// A payload of `len` bytes can be the C struct of `size` bytes: no shorter, and longer
+/// only by the padding to 4-byte alignment a compiler may add (RC_DATA's 33 bytes may
+/// arrive as 34 or 36, `ref/asctec-hl-protocol.md` §4.6). The CRC does not cover the
+/// descriptor, so a flipped descriptor bit (IMU_CALCDATA 0x03 → LL_STATUS 0x02) is
+/// caught here, by the length, or a 92-byte IMU frame would be read as a status whose
+/// flight-mode word is an angular rate.
+fn fits(len: usize, size: usize) -> bool {
+    (size..=size.div_ceil(4) * 4).contains(&len)
+}
+
 fn u16_at(p: &[u8], o: usize) -> u16 {
     u16::from_le_bytes([p[o], p[o + 1]])
 }
@@ -257,9 +267,9 @@ fn i32_at(p: &[u8], o: usize) -> i32 {
 }
 
 impl LlStatus {
-    /// Parses the payload; `None` when it is too short.
+    /// Parses the payload; `None` when its length is not this struct's.
     pub fn decode(p: &[u8]) -> Option<Self> {
-        (p.len() >= LL_STATUS_LEN).then(|| LlStatus {
+        fits(p.len(), LL_STATUS_LEN).then(|| LlStatus {
             battery_voltage_1_mv: i16_at(p, 0),
             battery_voltage_2_mv: i16_at(p, 2),
             status: i16_at(p, 4),
@@ -291,9 +301,9 @@ impl LlStatus {
 }
 
 impl ImuCalcData {
-    /// Parses the payload; `None` when it is too short.
+    /// Parses the payload; `None` when its length is not this struct's.
     pub fn decode(p: &[u8]) -> Option<Self> {
-        (p.len() >= IMU_CALCDATA_LEN).then(|| ImuCalcData {
+        fits(p.len(), IMU_CALCDATA_LEN).then(|| ImuCalcData {
             angle_nick_mdeg: i32_at(p, 0),
             angle_roll_mdeg: i32_at(p, 4),
             angle_yaw_mdeg: i32_at(p, 8),
@@ -332,9 +342,9 @@ impl ImuCalcData {
 }
 
 impl RcData {
-    /// Parses the payload; `None` when it is too short.
+    /// Parses the payload; `None` when its length is not this struct's.
     pub fn decode(p: &[u8]) -> Option<Self> {
-        if p.len() < RC_DATA_LEN {
+        if !fits(p.len(), RC_DATA_LEN) {
             return None;
         }
         let mut r = RcData { lock: p[32], ..RcData::default() };
@@ -691,5 +701,25 @@ mod tests {
         let mut rc = RcData { lock: 1, ..Default::default() };
         rc.channels_out[4] = 4095;
         assert!(RcData::decode(&rc.encode()).unwrap().serial_switch_on());
+    }
+
+    #[test]
+    fn a_padded_struct_decodes_and_a_flipped_descriptor_does_not() {
+        let mut rc = RcData { lock: 1, ..Default::default() };
+        rc.channels_out[4] = 4095;
+        let mut padded = rc.encode().to_vec();
+        padded.extend_from_slice(&[0, 0, 0]);
+        assert_eq!(RcData::decode(&padded), Some(rc), "RC_DATA padded to 36 bytes");
+        padded.push(0);
+        assert_eq!(RcData::decode(&padded), None, "37 bytes is no padding of 33");
+        assert_eq!(RcData::decode(&rc.encode()[..32]), None);
+
+        // IMU_CALCDATA (0x03) whose descriptor lost its low bit on the wire: a valid CRC
+        // over 92 bytes tagged LL_STATUS (0x02) is not a status.
+        let imu = ImuCalcData { angvel_nick: 0, ..Default::default() };
+        let mut wire = BytesMut::new();
+        encode_frame(pd::LL_STATUS, &imu.encode(), &mut wire);
+        let msg = VehicleDecoder::default().decode(&mut wire);
+        assert_eq!(msg, Some(VehicleMessage::Other { descriptor: pd::LL_STATUS, len: IMU_CALCDATA_LEN }));
     }
 }
