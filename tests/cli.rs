@@ -354,14 +354,15 @@ fn check_axes_takes_answers_from_a_file_and_writes_the_flags_they_imply() {
     // motors sped up, and the faster yaw pair is the counter-clockwise one.
     std::fs::write(&answers, "right\nup\nprops off\nrear\nright\nleft-right\nfront-rear\n").unwrap();
     let snippet = dir.path().join("axes.toml");
-    let out = irland()
-        .args(["check-axes", "--config", "config/sim.toml", "--skip", "imu", "--step-s", "0.2"])
-        .arg("--answers")
-        .arg(&answers)
-        .arg("--output")
-        .arg(&snippet)
-        .output()
-        .unwrap();
+    let check_axes = |skip: &[&str]| {
+        let mut c = irland();
+        c.args(["check-axes", "--config", "config/sim.toml", "--step-s", "0.2"]);
+        for part in skip {
+            c.args(["--skip", part]);
+        }
+        c.arg("--answers").arg(&answers).arg("--output").arg(&snippet).output().unwrap()
+    };
+    let out = check_axes(&["imu"]);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
     assert!(stdout.contains("motors ON"), "the motors ran for the stick steps: {stdout}");
@@ -375,14 +376,7 @@ fn check_axes_takes_answers_from_a_file_and_writes_the_flags_they_imply() {
     // Input that runs out is a stop, not a guess, and writes no snippet.
     std::fs::write(&answers, "left\n").unwrap();
     std::fs::remove_file(&snippet).unwrap();
-    let out = irland()
-        .args(["check-axes", "--config", "config/sim.toml", "--skip", "imu", "--skip", "sticks"])
-        .arg("--answers")
-        .arg(&answers)
-        .arg("--output")
-        .arg(&snippet)
-        .output()
-        .unwrap();
+    let out = check_axes(&["imu", "sticks"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("end of input"));
     assert!(!snippet.exists());

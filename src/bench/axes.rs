@@ -537,50 +537,46 @@ impl<'a, A: Autopilot + Sync> AxisCheck<'a, A> {
         self.holding(request, wait).await
     }
 
-    async fn stick_steps<O: Operator>(&self, op: &mut O) -> Result<StickSigns, BenchError> {
-        let idle = CtrlInput { thrust: self.opts.bench_thrust, ctrl: ctrl::ALL_AXES, ..Default::default() };
-        let settle = || tokio::time::sleep(Duration::from_secs(1));
-        let step = Duration::from_secs_f64(self.opts.step_s);
-        let attitude = (ATTITUDE_STEP_DEG * STICK_PER_DEG).round() as i16;
-        let yaw = (YAW_STEP_DPS * self.cfg.control.sticks.yaw_stick_per_dps).round() as i16;
-        let none = |axis: &str| {
-            BenchError::Failed(format!(
+    /// Holds `sticks` and asks, after the step time, which of `options` ran faster; the
+    /// last option is "none", which fails the procedure.
+    async fn stick_step<O: Operator>(
+        &self,
+        op: &mut O,
+        sticks: CtrlInput,
+        (prompt, text, options): (Prompt, &str, &[&[&str]]),
+        axis: &str,
+    ) -> Result<usize, BenchError> {
+        let ask = async {
+            tokio::time::sleep(Duration::from_secs_f64(self.opts.step_s)).await;
+            self.choose(op, prompt, text, options).await
+        };
+        let (answer, _) = self.holding(AutopilotRequest::Sticks(sticks), ask).await?;
+        if answer == options.len() - 1 {
+            return Err(BenchError::Failed(format!(
                 "no motor changed speed on the {axis} step: is the serial interface in control (switch on, \
                  attitude mode) and the thrust high enough to idle?"
-            ))
-        };
-
-        self.holding(AutopilotRequest::Sticks(idle), settle()).await;
-        let ask = async {
-            tokio::time::sleep(step).await;
-            self.choose(
-                op,
-                Prompt::PitchResponse,
-                "A pitch step is held now. Which motor runs faster: front, rear or none?",
-                &[&["front", "f"], &["rear", "back", "r", "b"], &["none", "n"]],
-            )
-            .await
-        };
-        let (pitch, _) = self.holding(AutopilotRequest::Sticks(CtrlInput { pitch: attitude, ..idle }), ask).await?;
-        if pitch == 2 {
-            return Err(none("pitch"));
+            )));
         }
+        Ok(answer)
+    }
 
-        self.holding(AutopilotRequest::Sticks(idle), settle()).await;
-        let ask = async {
-            tokio::time::sleep(step).await;
-            self.choose(
-                op,
-                Prompt::RollResponse,
-                "A roll step is held now. Which motor runs faster: left, right or none?",
-                &[&["left", "l"], &["right", "r"], &["none", "n"]],
-            )
-            .await
-        };
-        let (roll, _) = self.holding(AutopilotRequest::Sticks(CtrlInput { roll: attitude, ..idle }), ask).await?;
-        if roll == 2 {
-            return Err(none("roll"));
-        }
+    async fn stick_steps<O: Operator>(&self, op: &mut O) -> Result<StickSigns, BenchError> {
+        let idle = CtrlInput { thrust: self.opts.bench_thrust, ctrl: ctrl::ALL_AXES, ..Default::default() };
+        let settle = || self.holding(AutopilotRequest::Sticks(idle), tokio::time::sleep(Duration::from_secs(1)));
+        let attitude = (ATTITUDE_STEP_DEG * STICK_PER_DEG).round() as i16;
+        let yaw = (YAW_STEP_DPS * self.cfg.control.sticks.yaw_stick_per_dps).round() as i16;
+
+        settle().await;
+        let pitch = CtrlInput { pitch: attitude, ..idle };
+        let question = "A pitch step is held now. Which motor runs faster: front, rear or none?";
+        let front_rear: &[&[&str]] = &[&["front", "f"], &["rear", "back", "r", "b"], &["none", "n"]];
+        let pitch = self.stick_step(op, pitch, (Prompt::PitchResponse, question, front_rear), "pitch").await?;
+
+        settle().await;
+        let roll = CtrlInput { roll: attitude, ..idle };
+        let question = "A roll step is held now. Which motor runs faster: left, right or none?";
+        let left_right: &[&[&str]] = &[&["left", "l"], &["right", "r"], &["none", "n"]];
+        let roll = self.stick_step(op, roll, (Prompt::RollResponse, question, left_right), "roll").await?;
 
         let pairs: &[&[&str]] = &[&["front-rear", "fr", "front"], &["left-right", "lr", "left"], &["none", "n"]];
         let ask = self.choose(
@@ -590,21 +586,10 @@ impl<'a, A: Autopilot + Sync> AxisCheck<'a, A> {
             &pairs[..2],
         );
         let (clockwise, _) = self.holding(AutopilotRequest::Sticks(idle), ask).await?;
-        let ask = async {
-            tokio::time::sleep(step).await;
-            self.choose(
-                op,
-                Prompt::YawResponse,
-                "A yaw step is held now. Which pair runs faster: front-rear, left-right or none?",
-                pairs,
-            )
-            .await
-        };
-        let (yaw_pair, _) = self.holding(AutopilotRequest::Sticks(CtrlInput { yaw, ..idle }), ask).await?;
-        if yaw_pair == 2 {
-            return Err(none("yaw"));
-        }
-        self.holding(AutopilotRequest::Sticks(idle), settle()).await;
+        let question = "A yaw step is held now. Which pair runs faster: front-rear, left-right or none?";
+        let yaw_pair =
+            self.stick_step(op, CtrlInput { yaw, ..idle }, (Prompt::YawResponse, question, pairs), "yaw").await?;
+        settle().await;
 
         // irland's positive sticks: nose up (the front motor speeds up), right side down
         // (the left one does), counter-clockwise (the clockwise pair does: its drag turns

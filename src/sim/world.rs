@@ -410,9 +410,11 @@ impl World {
         // No skid end reaches below the camera by more than the skid's diagonal: high
         // above the deck (the highest surface) there is nothing to check.
         let t = &self.flight_truth;
-        let reach = (t.skid_half_length_m.powi(2) + t.skid_half_spacing_m.powi(2) + t.camera_height_above_skids_m.powi(2))
-            .sqrt();
-        if self.carrier.world_to_pattern(&self.quad.position_w).z - reach > -self.carrier.params.pattern_height_above_deck_m
+        let reach =
+            (t.skid_half_length_m.powi(2) + t.skid_half_spacing_m.powi(2) + t.camera_height_above_skids_m.powi(2))
+                .sqrt();
+        if self.carrier.world_to_pattern(&self.quad.position_w).z - reach
+            > -self.carrier.params.pattern_height_above_deck_m
         {
             return;
         }
