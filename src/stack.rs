@@ -204,7 +204,8 @@ impl FlightStack {
         let mut accel = self.own_accel(frame.attitude_rad);
         if self.cfg.control.feed_forward {
             if let Some(m) = self.motion.predict_to(frame.t_sample_s, accel) {
-                accel += frame_acceleration(self.turn_rate.rate_rps(), &m.position_m, &m.velocity_mps);
+                let (w, e) = (self.turn_rate.rate_rps(), self.turn_rate.accel_rps2(now_s));
+                accel += frame_acceleration(w, e, &m.position_m, &m.velocity_mps);
             }
         }
         if let Ok(e) = &estimate {
@@ -213,7 +214,7 @@ impl FlightStack {
                     self.last_valid = Some((frame.t_sample_s, *e));
                     if let Some(h) = frame.imu_heading_rad {
                         // Carrier heading = UAV inertial heading − UAV yaw in the pattern frame.
-                        self.turn_rate.update(frame.t_sample_s, h - e.yaw_rad);
+                        self.turn_rate.update(frame.t_sample_s, h - e.yaw_rad, self.noise.factor());
                     }
                 }
             } else if self.last_valid.is_none() || !vehicle.flying {
@@ -260,12 +261,17 @@ impl FlightStack {
         let skid = position.map(|p| self.cfg.mission.skid_height_m(p.z));
         let adapt = matches!(out.state, State::Departure | State::Tracking | State::Approach)
             || (out.state == State::Start && skid.is_some_and(|h| h > 0.05));
-        let turn_rate = if self.cfg.control.feed_forward { self.turn_rate.rate_rps() } else { 0.0 };
+        let (turn_rate, turn_accel) = if self.cfg.control.feed_forward {
+            (self.turn_rate.rate_rps(), self.turn_rate.accel_rps2(now_s))
+        } else {
+            (0.0, 0.0)
+        };
         let raw = self.controller.step(&ControlInput {
             now_s,
             motion,
             yaw_rad: yaw,
             carrier_turn_rate_rps: turn_rate,
+            carrier_turn_accel_rps2: turn_accel,
             adapt_hover: adapt,
             flight: out.flight,
         });

@@ -126,6 +126,8 @@ pub struct ControlInput {
     /// The carrier's turn rate (yaw feed-forward: keeping the nose on a turning pattern
     /// means turning with it).
     pub carrier_turn_rate_rps: f64,
+    /// Its angular acceleration (the feed-forward of a carrier spinning up).
+    pub carrier_turn_accel_rps2: f64,
     /// The mission is airborne and above the deck (hover thrust may adapt).
     pub adapt_hover: bool,
     pub flight: Flight,
@@ -239,6 +241,7 @@ impl FlightController {
         inp: &ControlInput,
     ) -> CtrlInput {
         let (now, adapt, turn_rate_rps) = (inp.now_s, inp.adapt_hover, inp.carrier_turn_rate_rps);
+        let turn_accel_rps2 = inp.carrier_turn_accel_rps2;
         let e = sp - m.position_m;
         let ff = self.cfg.feed_forward;
         let rate = |i: usize| ff.then_some(sp_vel[i] - m.velocity_mps[i]);
@@ -251,7 +254,8 @@ impl FlightController {
         if ff {
             // The setpoint's own acceleration, and what the turning, moving carrier takes away.
             a += Vector3::new(sp_accel.x, sp_accel.y, 0.0);
-            a -= m.carrier_accel_mps2 + frame_acceleration(turn_rate_rps, &m.position_m, &m.velocity_mps);
+            a -= m.carrier_accel_mps2
+                + frame_acceleration(turn_rate_rps, turn_accel_rps2, &m.position_m, &m.velocity_mps);
         }
         // Pattern-frame acceleration → body forward/right → tilt angles.
         let (s, c) = yaw.sin_cos();
@@ -298,6 +302,7 @@ mod tests {
             motion: Some(state(Vector3::new(1.5, 0.0, 0.2))),
             yaw_rad: Some(0.0),
             carrier_turn_rate_rps: 0.0,
+            carrier_turn_accel_rps2: 0.0,
             adapt_hover: true,
             flight: Flight::Position {
                 setpoint: Vector3::new(1.2, 0.0, 0.2),
@@ -320,6 +325,7 @@ mod tests {
             motion: Some(state(Vector3::new(1.2, -0.2, 0.1))),
             yaw_rad: Some(0.0),
             carrier_turn_rate_rps: 0.0,
+            carrier_turn_accel_rps2: 0.0,
             adapt_hover: true,
             flight: Flight::Position {
                 setpoint: Vector3::new(1.2, 0.0, 0.2),
@@ -342,6 +348,7 @@ mod tests {
             motion: None,
             yaw_rad: None,
             carrier_turn_rate_rps: 10f64.to_radians(),
+            carrier_turn_accel_rps2: 0.0,
             adapt_hover: false,
             flight: Flight::Level { thrust_offset: 0.0 },
         };
@@ -368,6 +375,7 @@ mod tests {
             motion: None,
             yaw_rad: None,
             carrier_turn_rate_rps: 0.0,
+            carrier_turn_accel_rps2: 0.0,
             adapt_hover: false,
             flight: Flight::Off,
         };

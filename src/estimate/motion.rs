@@ -215,21 +215,40 @@ mod tests {
 }
 
 /// Turn rate of the carrier from the UAV's inertial heading (IMU) minus its yaw relative
-/// to the pattern: an α–β filter on the carrier's heading, fused at sample times.
+/// to the pattern: an α–β–γ filter on the carrier's heading (heading, rate and rate of
+/// the rate), fused at sample times. The third state follows a carrier spinning up (a
+/// ramp in rate) without the lag an α–β filter has there, and gives the angular
+/// acceleration the feed-forward needs while the turn rate changes.
 #[derive(Debug, Clone, Default)]
 pub struct TurnRateFilter {
-    state: Option<(f64, f64, f64)>, // (t, heading, rate)
+    state: Option<(f64, f64, f64, f64)>, // (t, heading, rate, angular acceleration)
+    /// When the filter (re)started: from a rate of zero it must find the rate first, and
+    /// that transient is no spin-up of the carrier.
+    started_s: f64,
 }
 
 impl TurnRateFilter {
-    /// Gains of the α–β filter per update (at ~250 Hz): ≈ 11 rad/s bandwidth, damping
-    /// 0.67 — a carrier's turn rate changes within tenths of a second, the yaw estimate's
-    /// noise (≈ 2° per frame) must not reach the feed-forward.
-    const ALPHA: f64 = 0.06;
-    const BETA: f64 = 0.002;
+    /// Gains per update (at ~250 Hz) at the configured pixel noise: the rate settles
+    /// within ~0.2 s of a spin-up while the yaw estimate's noise (≈ 2° per frame) stays
+    /// out of the feed-forward (measured in docs/simulation.md: rotate and circle
+    /// tracking, and the noisy camera).
+    const ALPHA: f64 = 0.12;
+    const BETA: f64 = 0.006;
+    const GAMMA: f64 = 0.00008;
     /// No carrier turns faster (a Pioneer 2-DX with a deck: well under 115 °/s); beyond
     /// it the estimate is a fault (the yaw estimate and the IMU disagreeing), not a turn.
     const MAX_RATE_RPS: f64 = 2.0;
+    /// Nor does it spin up faster (the scenarios' 60 °/s² is ~1 rad/s²).
+    const MAX_ACCEL_RPS2: f64 = 3.0;
+    /// Angular accelerations below this are the estimate's noise, not a spin-up: the
+    /// feed-forward takes only what exceeds it.
+    const ACCEL_DEAD_BAND_RPS2: f64 = 0.4;
+    /// The angular acceleration is used this long after the last heading sample.
+    const ACCEL_HOLD_S: f64 = 0.1;
+    /// …and only this long after a (re)start, once the rate has been found.
+    const ACCEL_SETTLE_S: f64 = 0.5;
+    /// After a dropout this long the filter starts again from the next heading.
+    const GAP_RESET_S: f64 = 0.5;
     /// Samples closer than this to the last one are the same sensor update seen twice:
     /// the rate gain β/dt would turn their noise into a huge rate.
     const MIN_DT_S: f64 = 0.002;
@@ -238,25 +257,38 @@ impl TurnRateFilter {
         self.state = None;
     }
 
-    /// Fuses one carrier-heading sample (radians, any wrap) taken at `t_s`.
-    pub fn update(&mut self, t_s: f64, heading_rad: f64) {
+    /// Fuses one carrier-heading sample (radians, any wrap) taken at `t_s`, from frames
+    /// whose pixel noise is `noise_factor` times the configured one: noisier frames get a
+    /// longer memory, as a Kalman filter's gains fall with the measurement noise (its
+    /// bandwidth as the noise's −1/3 power for a rate that changes by random jerks).
+    pub fn update(&mut self, t_s: f64, heading_rad: f64, noise_factor: f64) {
         if !heading_rad.is_finite() {
             return;
         }
+        // A steady-state Kalman filter's α, β, γ scale as s, s², s³ with its bandwidth s.
+        let s = noise_factor.clamp(0.25, 16.0).powf(-1.0 / 3.0);
+        let (alpha, beta, gamma) = (Self::ALPHA * s, Self::BETA * s * s, Self::GAMMA * s.powi(3));
+        if self.state.is_none_or(|(t0, ..)| t_s - t0 > Self::GAP_RESET_S || (t_s - t0).is_nan()) {
+            self.started_s = t_s;
+        }
         self.state = Some(match self.state {
-            None => (t_s, heading_rad, 0.0),
-            Some((t0, h0, r0)) => {
+            None => (t_s, heading_rad, 0.0, 0.0),
+            Some((t0, h0, r0, a0)) => {
                 let dt = t_s - t0;
                 if (0.0..Self::MIN_DT_S).contains(&dt) {
                     return;
                 }
-                if dt.is_nan() || dt <= 0.0 || dt > 0.5 {
-                    (t_s, heading_rad, if dt > 0.5 { 0.0 } else { r0 })
+                if dt.is_nan() || dt <= 0.0 || dt > Self::GAP_RESET_S {
+                    (t_s, heading_rad, if dt > Self::GAP_RESET_S { 0.0 } else { r0 }, 0.0)
                 } else {
-                    let predicted = h0 + r0 * dt;
+                    // Across a gap the spin-up is not extrapolated.
+                    let a0 = if dt > Self::ACCEL_HOLD_S { 0.0 } else { a0 };
+                    let predicted = h0 + r0 * dt + 0.5 * a0 * dt * dt;
                     let innovation = crate::estimate::geometry::wrap_angle(heading_rad - predicted);
-                    let rate = (r0 + Self::BETA / dt * innovation).clamp(-Self::MAX_RATE_RPS, Self::MAX_RATE_RPS);
-                    (t_s, predicted + Self::ALPHA * innovation, rate)
+                    let rate = (r0 + a0 * dt + beta / dt * innovation).clamp(-Self::MAX_RATE_RPS, Self::MAX_RATE_RPS);
+                    let accel =
+                        (a0 + 2.0 * gamma / (dt * dt) * innovation).clamp(-Self::MAX_ACCEL_RPS2, Self::MAX_ACCEL_RPS2);
+                    (t_s, predicted + alpha * innovation, rate, accel)
                 }
             }
         });
@@ -265,6 +297,19 @@ impl TurnRateFilter {
     /// Estimated turn rate, rad/s (counter-clockwise positive).
     pub fn rate_rps(&self) -> f64 {
         self.state.map_or(0.0, |s| s.2)
+    }
+
+    /// Angular acceleration of the carrier for the feed-forward at `now_s`, rad/s²: the
+    /// estimate beyond its dead band (zero in a steady turn), and zero once the heading
+    /// has not been seen for [`Self::ACCEL_HOLD_S`] — a spin-up is brief, and carried on
+    /// through a camera dropout it would push the UAV off for the whole dropout.
+    pub fn accel_rps2(&self, now_s: f64) -> f64 {
+        match self.state {
+            Some((t, _, _, a)) if now_s - t <= Self::ACCEL_HOLD_S && t - self.started_s >= Self::ACCEL_SETTLE_S => {
+                a.signum() * (a.abs() - Self::ACCEL_DEAD_BAND_RPS2).max(0.0)
+            }
+            _ => 0.0,
+        }
     }
 }
 
@@ -278,30 +323,96 @@ mod turn_rate_tests {
         let rate = 50f64.to_radians();
         for i in 0..2000 {
             let t = i as f64 * 0.005;
-            f.update(t, crate::estimate::geometry::wrap_angle(rate * t));
+            f.update(t, crate::estimate::geometry::wrap_angle(rate * t), 1.0);
         }
         assert!((f.rate_rps() - rate).abs() < 0.01, "{}", f.rate_rps());
+    }
+
+    /// A carrier spinning up from rest to 50 °/s at 60 °/s², sampled at 250 Hz.
+    fn spin_up(t: f64) -> f64 {
+        let (a, w) = (60f64.to_radians(), 50f64.to_radians());
+        let t_ramp = w / a;
+        if t < t_ramp {
+            0.5 * a * t * t
+        } else {
+            0.5 * a * t_ramp * t_ramp + w * (t - t_ramp)
+        }
+    }
+
+    #[test]
+    fn a_spin_up_is_followed_with_its_acceleration_and_no_lasting_lag() {
+        let mut f = TurnRateFilter::default();
+        let mut during_ramp = Vec::new();
+        for i in 0..500 {
+            let t = i as f64 * 0.004;
+            f.update(t, crate::estimate::geometry::wrap_angle(spin_up(t)), 1.0);
+            if (0.4..0.8).contains(&t) {
+                during_ramp.push(f.accel_rps2(t));
+            }
+        }
+        let mean = during_ramp.iter().sum::<f64>() / during_ramp.len() as f64;
+        assert!(mean > 0.4, "the spin-up's acceleration beyond the dead band reaches the feed-forward: {mean}");
+        assert!((f.rate_rps() - 50f64.to_radians()).abs() < 0.02, "{}", f.rate_rps());
+        assert_eq!(f.accel_rps2(2.0), 0.0, "a steady turn has no angular acceleration");
+        assert_eq!(f.accel_rps2(2.5), 0.0, "nor one carried on through a gap");
+
+        // After a gap the filter starts again from rate zero: finding the rate is no
+        // spin-up, and nothing is fed forward until it has settled.
+        let mut seen = Vec::new();
+        for i in 0..200 {
+            let t = 3.0 + i as f64 * 0.004;
+            f.update(t, crate::estimate::geometry::wrap_angle(spin_up(t)), 1.0);
+            seen.push((t, f.accel_rps2(t)));
+        }
+        assert!(seen.iter().filter(|(t, _)| *t < 3.5).all(|(_, a)| *a == 0.0), "{seen:?}");
+    }
+
+    #[test]
+    fn noisier_frames_give_a_calmer_rate() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let spread = |noise_factor: f64| {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+            let n = Normal::new(0.0, 0.035 * noise_factor).unwrap();
+            let mut f = TurnRateFilter::default();
+            let mut rates = Vec::new();
+            for i in 0..5000 {
+                f.update(i as f64 * 0.004, n.sample(&mut rng), noise_factor);
+                if i > 1000 {
+                    rates.push(f.rate_rps());
+                }
+            }
+            (rates.iter().map(|r| r * r).sum::<f64>() / rates.len() as f64).sqrt()
+        };
+        let (calm, noisy) = (spread(1.0), spread(4.0));
+        // Four times the noise, but a longer memory: less than four times the spread.
+        assert!(noisy < 3.0 * calm, "rate σ {calm} at the configured noise, {noisy} at 4×");
     }
 
     #[test]
     fn a_sample_right_after_another_does_not_kick_the_rate() {
         let mut f = TurnRateFilter::default();
         for i in 0..200 {
-            f.update(i as f64 * 0.005, 0.0);
+            f.update(i as f64 * 0.005, 0.0, 1.0);
         }
         // A noisy heading 0.1 ms after the last sample (the same sensor update twice).
-        f.update(199.0 * 0.005 + 1e-4, 0.05);
+        f.update(199.0 * 0.005 + 1e-4, 0.05, 1.0);
         assert!(f.rate_rps().abs() < 0.01, "{}", f.rate_rps());
     }
 }
 
 /// Apparent acceleration in the pattern frame of a body at `p` moving at `v` while the
-/// frame turns at `turn_rate_rps` about z: centrifugal w²·p plus Coriolis −2ω×v.
-/// What remains for the filter's carrier term is the pattern origin's own acceleration,
-/// which is constant in a steady turn.
-pub fn frame_acceleration(turn_rate_rps: f64, p: &Vector3<f64>, v: &Vector3<f64>) -> Vector3<f64> {
-    let w = turn_rate_rps;
-    Vector3::new(w * w * p.x + 2.0 * w * v.y, w * w * p.y - 2.0 * w * v.x, 0.0)
+/// frame turns at `turn_rate_rps` about z and spins up at `turn_accel_rps2`: centrifugal
+/// w²·p, Coriolis −2ω×v and Euler −ω̇×p. What remains for the filter's carrier term is
+/// the pattern origin's own acceleration, which is constant in a steady turn.
+pub fn frame_acceleration(
+    turn_rate_rps: f64,
+    turn_accel_rps2: f64,
+    p: &Vector3<f64>,
+    v: &Vector3<f64>,
+) -> Vector3<f64> {
+    let (w, e) = (turn_rate_rps, turn_accel_rps2);
+    Vector3::new(w * w * p.x + 2.0 * w * v.y + e * p.y, w * w * p.y - 2.0 * w * v.x - e * p.x, 0.0)
 }
 
 #[cfg(test)]
@@ -315,7 +426,15 @@ mod frame_tests {
         let w = 0.5;
         let p = Vector3::new(1.0, 0.0, 0.0);
         let v = Vector3::new(0.0, -w * 1.0, 0.0);
-        let a = frame_acceleration(w, &p, &v);
+        let a = frame_acceleration(w, 0.0, &p, &v);
         assert!((a - Vector3::new(-w * w, 0.0, 0.0)).norm() < 1e-12, "{a:?}");
+    }
+
+    #[test]
+    fn a_frame_spinning_up_pushes_a_body_at_rest_in_it_backwards() {
+        // A point fixed in the world at (1, 0) seen from a frame starting to turn
+        // counter-clockwise: it falls behind, towards −y, at ω̇·r.
+        let a = frame_acceleration(0.0, 2.0, &Vector3::new(1.0, 0.0, 0.0), &Vector3::zeros());
+        assert!((a - Vector3::new(0.0, -2.0, 0.0)).norm() < 1e-12, "{a:?}");
     }
 }
