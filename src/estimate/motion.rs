@@ -266,7 +266,7 @@ impl TurnRateFilter {
             return;
         }
         // A steady-state Kalman filter's α, β, γ scale as s, s², s³ with its bandwidth s.
-        let s = noise_factor.clamp(0.25, 16.0).powf(-1.0 / 3.0);
+        let s = noise_factor.clamp(0.25, 16.0).cbrt().recip();
         let (alpha, beta, gamma) = (Self::ALPHA * s, Self::BETA * s * s, Self::GAMMA * s.powi(3));
         if self.state.is_none_or(|(t0, ..)| t_s - t0 > Self::GAP_RESET_S || (t_s - t0).is_nan()) {
             self.started_s = t_s;
