@@ -301,7 +301,7 @@ impl TurnRateFilter {
 
     /// Angular acceleration of the carrier for the feed-forward at `now_s`, rad/s²: the
     /// estimate beyond its dead band (zero in a steady turn), and zero once the heading
-    /// has not been seen for [`Self::ACCEL_HOLD_S`] — a spin-up is brief, and carried on
+    /// has not been seen for 0.1 s — a spin-up is brief, and carried on
     /// through a camera dropout it would push the UAV off for the whole dropout.
     pub fn accel_rps2(&self, now_s: f64) -> f64 {
         match self.state {
