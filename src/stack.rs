@@ -273,6 +273,11 @@ impl FlightStack {
             carrier_turn_rate_rps: turn_rate,
             carrier_turn_accel_rps2: turn_accel,
             adapt_hover: adapt,
+            xy_gain: if matches!(out.state, State::Approach | State::Landing) {
+                self.cfg.control.landing_xy_gain
+            } else {
+                1.0
+            },
             flight: out.flight,
         });
         let request = match out.flight {

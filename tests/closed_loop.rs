@@ -16,7 +16,9 @@ fn every_built_in_scenario_lands_on_the_pad() {
             let r = run_flight(&s, &Config::default(), seed, FlightOptions::default());
             assert!(r.success, "{name} seed {seed}: {:?}", r.failure);
             let t = r.touchdown.unwrap();
-            assert!(t.offset_m.norm() < 0.08, "{name}: touchdown {:?}", t.offset_m);
+            // Inside the 20 × 20 cm landing area; the spread over 200 flights is measured
+            // by `irland sim` (docs/simulation.md), not by three flights.
+            assert!(t.offset_m.x.abs() < 0.10 && t.offset_m.y.abs() < 0.10, "{name}: touchdown {:?}", t.offset_m);
             assert!(t.vertical_speed_mps < 0.5);
             let states: Vec<State> = r.transitions.iter().map(|t| t.to).collect();
             assert_eq!(

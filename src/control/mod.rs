@@ -71,6 +71,11 @@ pub struct ControlConfig {
     pub takeoff_boost: f64,
     /// Time from a frame's sample to the autopilot acting on the command, seconds.
     pub latency_s: f64,
+    /// The xy loop's output is multiplied by this in the approach and the landing: close
+    /// to the pattern the estimate is at its best, and near the deck its downwash pushes
+    /// the UAV sideways (docs/simulation.md). Not everywhere: a stiff loop overshoots
+    /// when it recovers from a blind spell.
+    pub landing_xy_gain: f64,
     pub sticks: StickConfig,
 }
 
@@ -84,6 +89,7 @@ impl Default for ControlConfig {
             feed_forward: true,
             takeoff_boost: 150.0,
             latency_s: 0.02,
+            landing_xy_gain: 1.5,
             sticks: StickConfig::default(),
         }
     }
@@ -97,6 +103,8 @@ impl ControlConfig {
             xy: PidGains { kp: 5.0, ki: 0.6, kd: 3.2, kdd: 0.15, i_limit: 1.5, out_limit: 3.5, d_filter_s: 0.06 },
             z: PidGains { d_filter_s: 0.06, ..d.z },
             feed_forward: false,
+            // The paper's PIDs have one set of gains for every phase.
+            landing_xy_gain: 1.0,
             ..d
         }
     }
@@ -107,6 +115,9 @@ impl ControlConfig {
         }
         if !(0.0..=0.5).contains(&self.latency_s) {
             return Err(InvalidValue::new("control.latency_s", "must be within 0–0.5"));
+        }
+        if !(0.5..=3.0).contains(&self.landing_xy_gain) {
+            return Err(InvalidValue::new("control.landing_xy_gain", "must be within 0.5–3"));
         }
         if !(self.hover.min < self.hover.initial && self.hover.initial < self.hover.max) {
             return Err(InvalidValue::new("control.hover.initial", "need min < initial < max"));
@@ -130,6 +141,8 @@ pub struct ControlInput {
     pub carrier_turn_accel_rps2: f64,
     /// The mission is airborne and above the deck (hover thrust may adapt).
     pub adapt_hover: bool,
+    /// Multiplies the xy loop's output (`landing_xy_gain` in approach and landing, else 1).
+    pub xy_gain: f64,
     pub flight: Flight,
 }
 
@@ -250,7 +263,13 @@ impl FlightController {
         let moving = sp_vel.x.hypot(sp_vel.y) > 1e-6;
         self.pid_x.hold_integral = moving;
         self.pid_y.hold_integral = moving;
-        let mut a = Vector3::new(self.pid_x.step(e.x, rate(0), now), self.pid_y.step(e.y, rate(1), now), 0.0);
+        let (gain, limit) = (inp.xy_gain, self.cfg.xy.out_limit);
+        let feedback = |out: f64| (gain * out).clamp(-limit, limit);
+        let mut a = Vector3::new(
+            feedback(self.pid_x.step(e.x, rate(0), now)),
+            feedback(self.pid_y.step(e.y, rate(1), now)),
+            0.0,
+        );
         if ff {
             // The setpoint's own acceleration, and what the turning, moving carrier takes away.
             a += Vector3::new(sp_accel.x, sp_accel.y, 0.0);
@@ -304,6 +323,7 @@ mod tests {
             carrier_turn_rate_rps: 0.0,
             carrier_turn_accel_rps2: 0.0,
             adapt_hover: true,
+            xy_gain: 1.0,
             flight: Flight::Position {
                 setpoint: Vector3::new(1.2, 0.0, 0.2),
                 velocity: Vector3::zeros(),
@@ -327,6 +347,7 @@ mod tests {
             carrier_turn_rate_rps: 0.0,
             carrier_turn_accel_rps2: 0.0,
             adapt_hover: true,
+            xy_gain: 1.0,
             flight: Flight::Position {
                 setpoint: Vector3::new(1.2, 0.0, 0.2),
                 velocity: Vector3::zeros(),
@@ -350,6 +371,7 @@ mod tests {
             carrier_turn_rate_rps: 10f64.to_radians(),
             carrier_turn_accel_rps2: 0.0,
             adapt_hover: false,
+            xy_gain: 1.0,
             flight: Flight::Level { thrust_offset: 0.0 },
         };
         let out = c.step(&inp);
@@ -377,6 +399,7 @@ mod tests {
             carrier_turn_rate_rps: 0.0,
             carrier_turn_accel_rps2: 0.0,
             adapt_hover: false,
+            xy_gain: 1.0,
             flight: Flight::Off,
         };
         assert_eq!(c.step(&inp), CtrlInput::default());
