@@ -265,33 +265,34 @@ impl TurnRateFilter {
         if !heading_rad.is_finite() {
             return;
         }
+        let Some((t0, h0, r0, a0)) = self.state else {
+            self.started_s = t_s;
+            self.state = Some((t_s, heading_rad, 0.0, 0.0));
+            return;
+        };
+        let dt = t_s - t0;
+        if (0.0..Self::MIN_DT_S).contains(&dt) {
+            return;
+        }
+        if dt.is_nan() || dt > Self::GAP_RESET_S {
+            self.started_s = t_s;
+            self.state = Some((t_s, heading_rad, if dt > Self::GAP_RESET_S { 0.0 } else { r0 }, 0.0));
+            return;
+        }
+        if dt <= 0.0 {
+            self.state = Some((t_s, heading_rad, r0, 0.0));
+            return;
+        }
         // A steady-state Kalman filter's α, β, γ scale as s, s², s³ with its bandwidth s.
         let s = noise_factor.clamp(0.25, 16.0).cbrt().recip();
         let (alpha, beta, gamma) = (Self::ALPHA * s, Self::BETA * s * s, Self::GAMMA * s.powi(3));
-        if self.state.is_none_or(|(t0, ..)| t_s - t0 > Self::GAP_RESET_S || (t_s - t0).is_nan()) {
-            self.started_s = t_s;
-        }
-        self.state = Some(match self.state {
-            None => (t_s, heading_rad, 0.0, 0.0),
-            Some((t0, h0, r0, a0)) => {
-                let dt = t_s - t0;
-                if (0.0..Self::MIN_DT_S).contains(&dt) {
-                    return;
-                }
-                if dt.is_nan() || dt <= 0.0 || dt > Self::GAP_RESET_S {
-                    (t_s, heading_rad, if dt > Self::GAP_RESET_S { 0.0 } else { r0 }, 0.0)
-                } else {
-                    // Across a gap the spin-up is not extrapolated.
-                    let a0 = if dt > Self::ACCEL_HOLD_S { 0.0 } else { a0 };
-                    let predicted = h0 + r0 * dt + 0.5 * a0 * dt * dt;
-                    let innovation = crate::estimate::geometry::wrap_angle(heading_rad - predicted);
-                    let rate = (r0 + a0 * dt + beta / dt * innovation).clamp(-Self::MAX_RATE_RPS, Self::MAX_RATE_RPS);
-                    let accel =
-                        (a0 + 2.0 * gamma / (dt * dt) * innovation).clamp(-Self::MAX_ACCEL_RPS2, Self::MAX_ACCEL_RPS2);
-                    (t_s, predicted + alpha * innovation, rate, accel)
-                }
-            }
-        });
+        // Across a gap the spin-up is not extrapolated.
+        let a0 = if dt > Self::ACCEL_HOLD_S { 0.0 } else { a0 };
+        let predicted = h0 + r0 * dt + 0.5 * a0 * dt * dt;
+        let innovation = crate::estimate::geometry::wrap_angle(heading_rad - predicted);
+        let rate = (r0 + a0 * dt + beta / dt * innovation).clamp(-Self::MAX_RATE_RPS, Self::MAX_RATE_RPS);
+        let accel = (a0 + 2.0 * gamma / (dt * dt) * innovation).clamp(-Self::MAX_ACCEL_RPS2, Self::MAX_ACCEL_RPS2);
+        self.state = Some((t_s, predicted + alpha * innovation, rate, accel));
     }
 
     /// Estimated turn rate, rad/s (counter-clockwise positive).
