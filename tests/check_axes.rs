@@ -336,3 +336,32 @@ async fn a_silent_autopilot_is_named_with_its_port() {
     assert!(e.contains("no telemetry from the autopilot on /dev/ttyAMA0 at 57600 baud"), "{e}");
     assert!(person.asked.is_empty(), "nothing asked of a bench without an autopilot");
 }
+
+#[tokio::test(start_paused = true)]
+async fn motors_it_did_not_start_are_neither_used_nor_stopped() {
+    use irland_hal::asctec::codec::{ctrl, encode_ctrl_input, CtrlInput};
+    let rig = rig(Bench::default(), false);
+    {
+        // Someone else started the motors (the RC pilot, a vehicle already in the air).
+        let mut core = rig.core.lock().unwrap();
+        for i in 0..=80 {
+            let gesture = CtrlInput { yaw: -2047, thrust: 0, ctrl: ctrl::ALL_AXES, ..Default::default() };
+            core.receive(&encode_ctrl_input(&gesture), i as f64 * 0.01);
+        }
+        assert!(core.motors_on());
+    }
+    let mut person = Person {
+        core: rig.core.clone(),
+        servos: rig.servos.clone(),
+        origin: rig.origin,
+        bench: Bench::default(),
+        slip: Slip::None,
+        asked: Vec::new(),
+    };
+    let opts = AxisCheckOptions { imu: false, servos: false, ..AxisCheckOptions::default() };
+    let check = AxisCheck::new(&rig.link, &rig.driver, &rig.cfg, rig.origin, opts);
+    let e = check.run(&mut person).await.unwrap_err().to_string();
+    assert!(e.contains("the motors already run"), "{e}");
+    assert!(check.make_safe().await);
+    assert!(rig.core.lock().unwrap().motors_on(), "not stopped by a procedure that did not start them");
+}

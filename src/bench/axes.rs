@@ -16,6 +16,7 @@ use super::{BenchError, Operator, Prompt};
 use crate::config::{Config, FeedbackBackend, ServoCalibrationConfig};
 use crate::control::safety::STICK_PER_DEG;
 use crate::daemon::servos::ServoDriver;
+use crate::estimate::geometry::wrap_angle;
 
 /// Which parts to run and how.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -144,10 +145,9 @@ pub struct AxisCheck<'a, A> {
     cfg: &'a Config,
     origin: Instant,
     opts: AxisCheckOptions,
-}
-
-fn wrap_deg(d: f64) -> f64 {
-    (d + 180.0).rem_euclid(360.0) - 180.0
+    /// This procedure asked for the motors to start: only then may it stop them (motors
+    /// it did not start may be flying).
+    started_motors: std::sync::atomic::AtomicBool,
 }
 
 /// Matches an answer's first word against `options` (each a list of accepted words) and
@@ -173,7 +173,7 @@ impl<'a, A: Autopilot + Sync> AxisCheck<'a, A> {
         origin: Instant,
         opts: AxisCheckOptions,
     ) -> Self {
-        AxisCheck { autopilot, servos, cfg, origin, opts }
+        AxisCheck { autopilot, servos, cfg, origin, opts, started_motors: Default::default() }
     }
 
     fn now(&self) -> f64 {
@@ -311,7 +311,7 @@ impl<'a, A: Autopilot + Sync> AxisCheck<'a, A> {
             let (r0, p0, h0) = self.imu_mean_deg().await?;
             op.ask(prompt, text, &|| self.live()).await?;
             let (r1, p1, h1) = self.imu_mean_deg().await?;
-            let d = (r1 - r0, p1 - p0, wrap_deg(h1 - h0));
+            let d = (r1 - r0, p1 - p0, wrap_angle((h1 - h0).to_radians()).to_degrees());
             if pick(d).abs() >= min_deg {
                 return Ok(d);
             }
@@ -514,15 +514,21 @@ impl<'a, A: Autopilot + Sync> AxisCheck<'a, A> {
         steps
     }
 
-    /// Stops the motors if they run (a procedure cut short); false if they still run.
+    /// Stops the motors this procedure started if they still run (a procedure cut short),
+    /// never motors it found running; false if its motors still run.
     pub async fn make_safe(&self) -> bool {
-        let stopped = self.autopilot.telemetry().motors_running() != Some(true) || self.switch_motors(false).await;
+        let ours = self.started_motors.load(std::sync::atomic::Ordering::Relaxed);
+        let stopped =
+            !ours || self.autopilot.telemetry().motors_running() != Some(true) || self.switch_motors(false).await;
         self.holding(AutopilotRequest::Release, tokio::time::sleep(Duration::from_millis(200))).await;
         stopped
     }
 
     /// Runs the start or stop gesture until LL_STATUS shows the motors so.
     async fn switch_motors(&self, on: bool) -> bool {
+        if on {
+            self.started_motors.store(true, std::sync::atomic::Ordering::Relaxed);
+        }
         let request = if on { AutopilotRequest::StartMotors } else { AutopilotRequest::StopMotors };
         let wait = async {
             let deadline = self.now() + MOTOR_SWITCH_TIMEOUT_S;
@@ -630,6 +636,5 @@ mod tests {
         assert!(cfg.autopilot.invert_imu_roll && !cfg.autopilot.invert_imu_pitch && cfg.autopilot.invert_imu_yaw);
         assert!(cfg.control.sticks.invert_pitch);
         assert!(cfg.servos.pan.reversed && (cfg.servos.pan.pot_deg_per_volt + 58.0).abs() < 1e-9);
-        assert_eq!(wrap_deg(350.0), -10.0);
     }
 }
