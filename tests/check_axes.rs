@@ -69,6 +69,18 @@ struct Person {
 }
 
 impl Person {
+    /// The person at `rig`'s bench, whose truth is `bench`.
+    fn at(rig: &Rig, bench: Bench, slip: Slip) -> Self {
+        Person {
+            core: rig.core.clone(),
+            servos: rig.servos.clone(),
+            origin: rig.origin,
+            bench,
+            slip,
+            asked: Vec::new(),
+        }
+    }
+
     fn now(&self) -> f64 {
         self.origin.elapsed().as_secs_f64()
     }
@@ -213,14 +225,7 @@ async fn check(
     opts: AxisCheckOptions,
 ) -> (Result<Findings, BenchError>, Rig, Vec<Prompt>) {
     let rig = rig(bench, adc);
-    let mut person = Person {
-        core: rig.core.clone(),
-        servos: rig.servos.clone(),
-        origin: rig.origin,
-        bench,
-        slip,
-        asked: Vec::new(),
-    };
+    let mut person = Person::at(&rig, bench, slip);
     let check = AxisCheck::new(&rig.link, &rig.driver, &rig.cfg, rig.origin, opts);
     let outcome = check.run(&mut person).await;
     assert!(check.make_safe().await, "the motors stop");
@@ -323,14 +328,7 @@ async fn walking_away_with_the_motors_running_ends_with_them_stopped() {
 async fn a_silent_autopilot_is_named_with_its_port() {
     let rig = rig(Bench::default(), false);
     rig.core.lock().unwrap().faults.silent = true;
-    let mut person = Person {
-        core: rig.core.clone(),
-        servos: rig.servos.clone(),
-        origin: rig.origin,
-        bench: Bench::default(),
-        slip: Slip::None,
-        asked: Vec::new(),
-    };
+    let mut person = Person::at(&rig, Bench::default(), Slip::None);
     let check = AxisCheck::new(&rig.link, &rig.driver, &rig.cfg, rig.origin, AxisCheckOptions::default());
     let e = check.run(&mut person).await.unwrap_err().to_string();
     assert!(e.contains("no telemetry from the autopilot on /dev/ttyAMA0 at 57600 baud"), "{e}");
@@ -350,14 +348,7 @@ async fn motors_it_did_not_start_are_neither_used_nor_stopped() {
         }
         assert!(core.motors_on());
     }
-    let mut person = Person {
-        core: rig.core.clone(),
-        servos: rig.servos.clone(),
-        origin: rig.origin,
-        bench: Bench::default(),
-        slip: Slip::None,
-        asked: Vec::new(),
-    };
+    let mut person = Person::at(&rig, Bench::default(), Slip::None);
     let opts = AxisCheckOptions { imu: false, servos: false, ..AxisCheckOptions::default() };
     let check = AxisCheck::new(&rig.link, &rig.driver, &rig.cfg, rig.origin, opts);
     let e = check.run(&mut person).await.unwrap_err().to_string();
