@@ -96,11 +96,13 @@ impl Default for ControlConfig {
 }
 
 impl ControlConfig {
-    /// The paper's configuration: pure feedback with the second-derivative term.
+    /// The paper's configuration: pure feedback with the second-derivative term. Its
+    /// gains are not published; the paper says the integral gains are the smallest and
+    /// the derivative gains the largest, which these keep (kd > kp > ki).
     pub fn paper() -> Self {
         let d = ControlConfig::default();
         ControlConfig {
-            xy: PidGains { kp: 5.0, ki: 0.6, kd: 3.2, kdd: 0.15, i_limit: 1.5, out_limit: 3.5, d_filter_s: 0.06 },
+            xy: PidGains { kp: 6.0, ki: 1.0, kd: 6.5, kdd: 0.15, i_limit: 1.5, out_limit: 3.5, d_filter_s: 0.06 },
             z: PidGains { d_filter_s: 0.06, ..d.z },
             feed_forward: false,
             // The paper's PIDs have one set of gains for every phase.
