@@ -43,6 +43,8 @@ pub struct TelemetryInput {
     pub attitude_rad: Option<(f64, f64)>,
     /// Inertial heading, counter-clockwise.
     pub heading_rad: Option<f64>,
+    /// The autopilot's height rate (up), m/s.
+    pub climb_mps: Option<f64>,
     /// Motors running (LL_STATUS `flying` or `motors_on`).
     pub flying: bool,
     /// The RC's serial-control switch as RC_DATA's channel reads it; `None` before the
@@ -67,6 +69,7 @@ impl From<&AutopilotTelemetry> for TelemetryInput {
             imu_t_s: t.imu_t_s,
             attitude_rad: t.attitude_rad(),
             heading_rad: t.heading_rad(),
+            climb_mps: t.climb_mps(),
             flying: t.flying(),
             serial_switch_on: t.serial_switch_on(),
             flight_mode: t.flight_mode(),
@@ -389,6 +392,7 @@ impl ControlLoop {
             tilt_rad: mount.map_or(servo_tilt, |m| m.1),
             attitude_rad: tel.attitude_rad.filter(|_| fresh),
             imu_heading_rad: tel.heading_rad.filter(|_| fresh),
+            climb_mps: tel.climb_mps.filter(|_| fresh),
         };
         let mut to_gcs: Vec<FromControl> = self
             .announcements

@@ -67,6 +67,8 @@ pub struct FrameInput {
     pub attitude_rad: Option<(f64, f64)>,
     /// IMU heading (inertial, counter-clockwise), if fresh.
     pub imu_heading_rad: Option<f64>,
+    /// The autopilot's height rate (up, m/s), if fresh.
+    pub climb_mps: Option<f64>,
 }
 
 /// The autopilot's state as telemetry reports it.
@@ -272,6 +274,7 @@ impl FlightStack {
             yaw_rad: yaw,
             carrier_turn_rate_rps: turn_rate,
             carrier_turn_accel_rps2: turn_accel,
+            climb_mps: frame.climb_mps,
             adapt_hover: adapt,
             xy_gain: if matches!(out.state, State::Approach | State::Landing) {
                 self.cfg.control.landing_xy_gain
@@ -359,6 +362,7 @@ mod tests {
             tilt_rad: tilt,
             attitude_rad: Some((0.0, 0.0)),
             imu_heading_rad: Some(0.0),
+            climb_mps: Some(0.0),
         }
     }
 

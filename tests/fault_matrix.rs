@@ -265,3 +265,27 @@ fn a_takeoff_command_is_accepted_whenever_the_pattern_is_in_view() {
     }
     assert!(refused.is_empty(), "{} of {flights} refused: {refused:?}", refused.len());
 }
+
+/// Without the pattern the hold keeps its height on the autopilot's height rate, even
+/// on a hover estimate that is off: here its adaptation is all but off, so the estimate
+/// stays near the lift-off thrust of a vehicle 15 % heavier than configured.
+#[test]
+fn a_blind_hold_keeps_its_height_on_the_autopilots_height_rate() {
+    let s = scenario("circle-cw", |s| {
+        s.world.mass_kg = mass_for(1.15);
+        s.faults.camera_stall_at_s = IN_TRACKING_S;
+        s.faults.camera_stall_s = 4.0;
+    });
+    let mut cfg = Config::default();
+    cfg.control.hover.rate_per_m_s = 1.0;
+    for seed in 1..5 {
+        let opts = FlightOptions { max_time_s: 60.0, record: true, ..FlightOptions::default() };
+        let r = run_flight(&s, &cfg, seed, opts);
+        assert_no_drop(&r);
+        let lost: Vec<_> = r.log.iter().filter(|l| l.state == "lost").collect();
+        assert!(lost.len() > 100, "seed {seed}: the stall makes a hold");
+        let start = lost[0].true_z_m;
+        let worst = lost.iter().map(|l| (l.true_z_m - start).abs()).fold(0.0, f64::max);
+        assert!(worst < 0.5, "seed {seed}: the hold moved {worst:.2} m in height");
+    }
+}

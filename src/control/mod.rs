@@ -141,6 +141,9 @@ pub struct ControlInput {
     pub carrier_turn_rate_rps: f64,
     /// Its angular acceleration (the feed-forward of a carrier spinning up).
     pub carrier_turn_accel_rps2: f64,
+    /// The autopilot's height rate (up, m/s): without the pattern, the only height
+    /// feedback there is.
+    pub climb_mps: Option<f64>,
     /// The mission is airborne and above the deck (hover thrust may adapt).
     pub adapt_hover: bool,
     /// Multiplies the xy loop's output (`landing_xy_gain` in approach and landing, else 1).
@@ -159,6 +162,9 @@ pub struct FlightController {
     hover: HoverThrust,
     /// The thrust of the last `Liftoff` step, to start the hover estimate from.
     liftoff_thrust: Option<f64>,
+    /// Holding level without the pattern: the time of the last step and the height
+    /// climbed since the hold began, from the autopilot's height rate.
+    blind_hold: Option<(f64, f64)>,
 }
 
 impl FlightController {
@@ -170,6 +176,7 @@ impl FlightController {
             pid_yaw: Pid::new(cfg.yaw),
             hover: HoverThrust::new(cfg.hover),
             liftoff_thrust: None,
+            blind_hold: None,
             cfg,
         }
     }
@@ -196,6 +203,7 @@ impl FlightController {
         }
         self.hover = HoverThrust::new(self.cfg.hover);
         self.liftoff_thrust = None;
+        self.blind_hold = None;
     }
 
     fn sticks(&self, pitch_deg: f64, roll_deg: f64, yaw_dps: f64, thrust: f64) -> CtrlInput {
@@ -226,9 +234,9 @@ impl FlightController {
         match inp.flight {
             Flight::Position { setpoint, velocity, acceleration, thrust_scale } => match (inp.motion, inp.yaw_rad) {
                 (Some(m), Some(yaw)) => self.position(&m, yaw, (setpoint, velocity, acceleration, thrust_scale), inp),
-                _ => self.level(0.0, inp.carrier_turn_rate_rps),
+                _ => self.level(0.0, inp),
             },
-            Flight::Level { thrust_offset } => self.level(thrust_offset, inp.carrier_turn_rate_rps),
+            Flight::Level { thrust_offset } => self.level(thrust_offset, inp),
             Flight::Liftoff { thrust_fraction } => {
                 // On the deck: level, no yaw, the searched thrust; the PIDs stay at rest.
                 let thrust = self.cfg.hover.initial * thrust_fraction;
@@ -244,8 +252,33 @@ impl FlightController {
 
     /// Level on the hover thrust, turning with the carrier (its estimated turn rate; zero
     /// without feed-forward) so that the pattern stays where the camera looks.
-    fn level(&self, thrust_offset: f64, carrier_turn_rate_rps: f64) -> CtrlInput {
-        self.sticks(0.0, 0.0, carrier_turn_rate_rps.to_degrees(), self.hover.value() + thrust_offset)
+    ///
+    /// Without the pattern the autopilot's height rate is the only height feedback: a
+    /// hover estimate a little off would otherwise build a climb or a sink over a long
+    /// hold. With it the hold keeps the height it began at (the height loop's gains on the
+    /// height climbed since and on the rate), and a thrust offset (climb, sink) becomes a
+    /// steady rate of about offset / kd instead of a growing one. A height rate no level
+    /// hold reaches is a sensor fault and ignored, and the correction stays within a
+    /// share of the hover thrust: a wrong reading can never take the lift away.
+    fn level(&mut self, thrust_offset: f64, inp: &ControlInput) -> CtrlInput {
+        const PLAUSIBLE_CLIMB_MPS: f64 = 2.0;
+        const AUTHORITY: f64 = 0.15;
+        let z = self.cfg.z;
+        let limit = (AUTHORITY * self.hover.value()).min(z.out_limit);
+        let correction = match inp.climb_mps.filter(|c| c.abs() <= PLAUSIBLE_CLIMB_MPS) {
+            Some(climb) => {
+                let (t, climbed_m) = self.blind_hold.get_or_insert((inp.now_s, 0.0));
+                *climbed_m += climb * (inp.now_s - *t).clamp(0.0, 0.1);
+                *t = inp.now_s;
+                if thrust_offset != 0.0 {
+                    // Climbing or sinking on purpose: the hold starts where that ends.
+                    *climbed_m = 0.0;
+                }
+                (-(z.kp * *climbed_m + z.kd * climb)).clamp(-limit, limit)
+            }
+            None => 0.0,
+        };
+        self.sticks(0.0, 0.0, inp.carrier_turn_rate_rps.to_degrees(), self.hover.value() + thrust_offset + correction)
     }
 
     fn position(
@@ -255,6 +288,7 @@ impl FlightController {
         (sp, sp_vel, sp_accel, thrust_scale): (Vector3<f64>, Vector3<f64>, Vector3<f64>, f64),
         inp: &ControlInput,
     ) -> CtrlInput {
+        self.blind_hold = None;
         let (now, adapt, turn_rate_rps) = (inp.now_s, inp.adapt_hover, inp.carrier_turn_rate_rps);
         let turn_accel_rps2 = inp.carrier_turn_accel_rps2;
         let e = sp - m.position_m;
@@ -324,6 +358,7 @@ mod tests {
             yaw_rad: Some(0.0),
             carrier_turn_rate_rps: 0.0,
             carrier_turn_accel_rps2: 0.0,
+            climb_mps: None,
             adapt_hover: true,
             xy_gain: 1.0,
             flight: Flight::Position {
@@ -348,6 +383,7 @@ mod tests {
             yaw_rad: Some(0.0),
             carrier_turn_rate_rps: 0.0,
             carrier_turn_accel_rps2: 0.0,
+            climb_mps: None,
             adapt_hover: true,
             xy_gain: 1.0,
             flight: Flight::Position {
@@ -372,6 +408,7 @@ mod tests {
             yaw_rad: None,
             carrier_turn_rate_rps: 10f64.to_radians(),
             carrier_turn_accel_rps2: 0.0,
+            climb_mps: None,
             adapt_hover: false,
             xy_gain: 1.0,
             flight: Flight::Level { thrust_offset: 0.0 },
@@ -392,6 +429,49 @@ mod tests {
     }
 
     #[test]
+    fn a_blind_hold_holds_its_height_on_the_height_rate() {
+        let mut c = FlightController::new(ControlConfig::default());
+        let hover = c.hover_thrust();
+        let mut inp = ControlInput {
+            now_s: 0.0,
+            motion: None,
+            yaw_rad: None,
+            carrier_turn_rate_rps: 0.0,
+            carrier_turn_accel_rps2: 0.0,
+            climb_mps: None,
+            adapt_hover: false,
+            xy_gain: 1.0,
+            flight: Flight::Level { thrust_offset: 0.0 },
+        };
+        assert_eq!(c.step(&inp).thrust as f64, hover, "no height rate: the hover estimate");
+        // Climbing at 0.2 m/s for a second: less thrust, for the rate and the 0.2 m climbed.
+        let mut thrust = 0;
+        for i in 0..=250 {
+            inp.now_s = i as f64 * 0.004;
+            inp.climb_mps = Some(0.2);
+            thrust = c.step(&inp).thrust;
+        }
+        let z = ControlConfig::default().z;
+        let want = hover - z.kp * 0.2 - z.kd * 0.2;
+        assert!((thrust as f64 - want).abs() < 3.0, "{thrust} against {want}");
+        // Sinking on purpose: only the rate is damped, the height is not held.
+        inp.flight = Flight::Level { thrust_offset: -100.0 };
+        inp.climb_mps = Some(-0.1);
+        inp.now_s += 0.004;
+        let sink = c.step(&inp).thrust as f64;
+        assert!((sink - (hover - 100.0 + z.kd * 0.1)).abs() < 1.0, "{sink}");
+        // A fast climb is corrected within 15 % of the hover thrust; a rate no hold
+        // reaches is a faulty sensor and changes nothing.
+        inp.flight = Flight::Level { thrust_offset: 0.0 };
+        inp.climb_mps = Some(1.5);
+        inp.now_s += 0.004;
+        assert_eq!(c.step(&inp).thrust, (hover * 0.85).round() as i16);
+        inp.climb_mps = Some(25.0);
+        inp.now_s += 0.004;
+        assert_eq!(c.step(&inp).thrust as f64, hover);
+    }
+
+    #[test]
     fn off_resets_and_commands_nothing() {
         let mut c = FlightController::new(ControlConfig::default());
         let inp = ControlInput {
@@ -400,6 +480,7 @@ mod tests {
             yaw_rad: None,
             carrier_turn_rate_rps: 0.0,
             carrier_turn_accel_rps2: 0.0,
+            climb_mps: None,
             adapt_hover: false,
             xy_gain: 1.0,
             flight: Flight::Off,

@@ -5,7 +5,7 @@
 //! Columns: `step,now_s,camera` (`frame|error|missing`), the frame (`t_sample_s`, the four
 //! slots `x1,y1,s1…` with `1023,1023,15` for an empty slot as in `frames.csv`, `repeated`,
 //! `mount_pan_rad,mount_tilt_rad`), the telemetry (`imu_t_s,roll_rad,pitch_rad,
-//! heading_rad,flying,serial_switch,battery_v,link_ok,flight_mode,chksum_error,
+//! heading_rad,climb_mps,flying,serial_switch,battery_v,link_ok,flight_mode,chksum_error,
 //! gesture_attempts_failed,gestures_failed`), the servo feedback
 //! (`servo_pan_rad,servo_tilt_rad,servo_errors`) and the ground-station requests applied
 //! before the step (`requests`: `cmd:ID:NAME` and `param:NAME=VALUE`, `;`-separated).
@@ -56,6 +56,9 @@ pub struct InputRecord {
     pub roll_rad: Option<f64>,
     pub pitch_rad: Option<f64>,
     pub heading_rad: Option<f64>,
+    /// IMU_CALCDATA's height rate (absent in files written before it was recorded).
+    #[serde(default)]
+    pub climb_mps: Option<f64>,
     pub flying: u8,
     pub serial_switch: Option<u8>,
     pub battery_v: Option<f64>,
@@ -157,6 +160,7 @@ impl InputRecord {
             roll_rad: t.attitude_rad.map(|a| a.0),
             pitch_rad: t.attitude_rad.map(|a| a.1),
             heading_rad: t.heading_rad,
+            climb_mps: t.climb_mps,
             flying: t.flying as u8,
             serial_switch: t.serial_switch_on.map(u8::from),
             battery_v: t.battery_v,
@@ -208,6 +212,7 @@ impl InputRecord {
                 imu_t_s: self.imu_t_s,
                 attitude_rad: self.roll_rad.zip(self.pitch_rad),
                 heading_rad: self.heading_rad,
+                climb_mps: self.climb_mps,
                 flying: self.flying != 0,
                 serial_switch_on: self.serial_switch.map(|s| s != 0),
                 battery_v: self.battery_v,
@@ -269,6 +274,7 @@ mod tests {
                 imu_t_s: 12.33,
                 attitude_rad: Some((0.001, -0.2)),
                 heading_rad: None,
+                climb_mps: Some(-0.123),
                 flying: true,
                 serial_switch_on: Some(false),
                 battery_v: Some(11.9),
@@ -290,6 +296,21 @@ mod tests {
         let (back, requests) = row.to_input().unwrap();
         assert_eq!(LoopInput { requests: input.requests.clone(), ..back }, input);
         assert_eq!(requests, [Request::Command { id: 9, command: Command::Takeoff }]);
+    }
+
+    #[test]
+    fn files_from_before_the_height_rate_column_still_read() {
+        let mut w = csv::Writer::from_writer(Vec::new());
+        w.serialize(InputRecord::blank(2.0)).unwrap();
+        let text = String::from_utf8(w.into_inner().unwrap()).unwrap();
+        let mut lines = text.lines().map(|l| l.split(',').collect::<Vec<_>>());
+        let (header, row) = (lines.next().unwrap(), lines.next().unwrap());
+        let k = header.iter().position(|h| *h == "climb_mps").unwrap();
+        let drop =
+            |v: &[&str]| v.iter().enumerate().filter(|(i, _)| *i != k).map(|(_, c)| *c).collect::<Vec<_>>().join(",");
+        let old = format!("{}\n{}\n", drop(&header), drop(&row));
+        let r: InputRecord = csv::Reader::from_reader(old.as_bytes()).deserialize().next().unwrap().unwrap();
+        assert_eq!((r.now_s, r.climb_mps), (2.0, None));
     }
 
     #[test]

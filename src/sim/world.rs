@@ -41,6 +41,11 @@ pub struct WorldParams {
     /// IMU attitude noise, 1σ degrees (ETH's figure for the AscTec IMU is 0.013 rad/s
     /// on rates; attitude after fusion: a few tenths of a degree).
     pub imu_noise_deg: f64,
+    /// Realistic world: the autopilot's fused height rate (IMU_CALCDATA `dheight`),
+    /// white noise 1σ per report and a per-flight bias within ±`climb_bias_mps`
+    /// (held nominal with the IMU).
+    pub climb_noise_mps: f64,
+    pub climb_bias_mps: f64,
     /// Servo potentiometer noise, 1σ degrees, and physical slew (SG90: 0.1 s/60°).
     pub servo_pot_noise_deg: f64,
     pub servo_slew_dps: f64,
@@ -78,6 +83,8 @@ impl Default for WorldParams {
             battery: BatteryParams::default(),
             carrier: CarrierParams::default(),
             imu_noise_deg: 0.3,
+            climb_noise_mps: 0.1,
+            climb_bias_mps: 0.05,
             servo_pot_noise_deg: 0.3,
             servo_slew_dps: 600.0,
             downwash_thrust_noise: 0.04,
@@ -142,6 +149,7 @@ pub struct World {
     pub carrier: Carrier,
     pub quad: Quad,
     sensor: IrSensor,
+    climb: ClimbSensor,
     rng: ChaCha8Rng,
     wind_mean_w: Vector3<f64>,
     gust_w: Vector3<f64>,
@@ -163,6 +171,34 @@ pub struct World {
     pub carrier_fast: bool,
     pub now_s: f64,
     lifted_at_s: f64,
+}
+
+/// The autopilot's height rate as it reports it: the truth, a bias and noise. Its own
+/// random stream, so that the rest of a flight's draws do not depend on it.
+#[derive(Debug, Clone)]
+struct ClimbSensor {
+    bias_mps: f64,
+    /// None in the ideal world: the truth itself.
+    noise: Option<Normal<f64>>,
+    rng: ChaCha8Rng,
+}
+
+impl ClimbSensor {
+    fn new(seed: u64, params: &WorldParams, truth: &FlightTruth, hold_bias: bool) -> Self {
+        // "climb" in ASCII: a stream apart from the world's.
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x63_6c_69_6d_62);
+        let realistic = truth.model == WorldModel::Realistic;
+        let bias = rng.random_range(-1.0..=1.0) * params.climb_bias_mps;
+        ClimbSensor {
+            bias_mps: if realistic && !hold_bias { bias } else { 0.0 },
+            noise: realistic.then(|| Normal::new(0.0, params.climb_noise_mps).ok()).flatten(),
+            rng,
+        }
+    }
+
+    fn read(&mut self, true_mps: f64) -> f64 {
+        true_mps + self.bias_mps + self.noise.map_or(0.0, |n| n.sample(&mut self.rng))
+    }
 }
 
 /// Slower contacts right after lift-off are the skids still resting on the deck.
@@ -220,6 +256,7 @@ impl World {
             carrier,
             quad,
             sensor,
+            climb: ClimbSensor::new(seed, &params, &truth, scenario.world.nominal.imu),
             rng,
             wind_mean_w,
             gust_w: Vector3::zeros(),
@@ -498,7 +535,7 @@ impl World {
         core.vehicle.yaw_rad = wrap_angle(self.quad.heading_rad + self.flight_truth.heading_drift_rps * now);
         core.vehicle.battery_v = self.quad.battery_v;
         core.vehicle.height_m = self.quad.position_w.z;
-        core.vehicle.climb_mps = self.quad.velocity_w.z;
+        core.vehicle.climb_mps = self.climb.read(self.quad.velocity_w.z);
         if !core.motors_on() {
             return;
         }
@@ -563,5 +600,29 @@ impl World {
         {
             devices.camera.inject_bus_error(1);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_height_rate_is_exact_in_the_ideal_world_and_biased_per_flight_in_the_realistic_one() {
+        let params = WorldParams::default();
+        let scenario = Scenario::default();
+        let mut truth = FlightTruth::nominal(&scenario, &params.nominal, params.quad);
+        let mut ideal = ClimbSensor::new(1, &params, &truth, false);
+        assert_eq!(ideal.read(0.3), 0.3);
+        truth.model = WorldModel::Realistic;
+        let biases: Vec<f64> = (0..20).map(|seed| ClimbSensor::new(seed, &params, &truth, false).bias_mps).collect();
+        assert!(biases.iter().all(|b| b.abs() <= params.climb_bias_mps));
+        assert!(biases.windows(2).any(|w| w[0] != w[1]), "drawn per flight");
+        assert_eq!(ClimbSensor::new(3, &params, &truth, true).bias_mps, 0.0, "held nominal with the IMU");
+        let mut s = ClimbSensor::new(4, &params, &truth, false);
+        let n = 20_000;
+        let reads: Vec<f64> = (0..n).map(|_| s.read(0.0) - s.bias_mps).collect();
+        let sd = (reads.iter().map(|r| r * r).sum::<f64>() / n as f64).sqrt();
+        assert!((sd - params.climb_noise_mps).abs() < 0.005, "{sd}");
     }
 }

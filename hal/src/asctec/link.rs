@@ -540,6 +540,12 @@ impl AutopilotTelemetry {
         self.imu.map(|i| (i.angle_yaw_mdeg as f64 / 1000.0).to_radians())
     }
 
+    /// Height rate (up) from IMU_CALCDATA's `dheight`, the autopilot's fusion of its
+    /// pressure sensor and accelerometers, m/s.
+    pub fn climb_mps(&self) -> Option<f64> {
+        self.imu.map(|i| i.dheight_mmps as f64 / 1000.0)
+    }
+
     /// Main battery voltage from LL_STATUS.
     pub fn battery_v(&self) -> Option<f64> {
         self.ll_status.map(|s: LlStatus| s.battery_voltage_1_mv as f64 / 1000.0)
