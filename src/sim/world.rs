@@ -180,8 +180,15 @@ struct ClimbSensor {
     bias_mps: f64,
     /// None in the ideal world: the truth itself.
     noise: Option<Normal<f64>>,
+    /// The noise of the current fusion output, and when the next one is due.
+    noise_mps: f64,
+    next_s: f64,
     rng: ChaCha8Rng,
 }
+
+/// A new height-rate noise sample this often (the fusion's output rate; one per physics
+/// step would be drawn 1000 times a second for the stack's 250 reads).
+const CLIMB_UPDATE_S: f64 = 0.005;
 
 impl ClimbSensor {
     fn new(seed: u64, params: &WorldParams, truth: &FlightTruth, hold_bias: bool) -> Self {
@@ -192,12 +199,18 @@ impl ClimbSensor {
         ClimbSensor {
             bias_mps: if realistic && !hold_bias { bias } else { 0.0 },
             noise: realistic.then(|| Normal::new(0.0, params.climb_noise_mps).ok()).flatten(),
+            noise_mps: 0.0,
+            next_s: 0.0,
             rng,
         }
     }
 
-    fn read(&mut self, true_mps: f64) -> f64 {
-        true_mps + self.bias_mps + self.noise.map_or(0.0, |n| n.sample(&mut self.rng))
+    fn read(&mut self, true_mps: f64, now_s: f64) -> f64 {
+        if let Some(n) = self.noise.filter(|_| now_s >= self.next_s) {
+            self.noise_mps = n.sample(&mut self.rng);
+            self.next_s = now_s + CLIMB_UPDATE_S;
+        }
+        true_mps + self.bias_mps + self.noise_mps
     }
 }
 
@@ -535,7 +548,7 @@ impl World {
         core.vehicle.yaw_rad = wrap_angle(self.quad.heading_rad + self.flight_truth.heading_drift_rps * now);
         core.vehicle.battery_v = self.quad.battery_v;
         core.vehicle.height_m = self.quad.position_w.z;
-        core.vehicle.climb_mps = self.climb.read(self.quad.velocity_w.z);
+        core.vehicle.climb_mps = self.climb.read(self.quad.velocity_w.z, now);
         if !core.motors_on() {
             return;
         }
@@ -613,7 +626,7 @@ mod tests {
         let scenario = Scenario::default();
         let mut truth = FlightTruth::nominal(&scenario, &params.nominal, params.quad);
         let mut ideal = ClimbSensor::new(1, &params, &truth, false);
-        assert_eq!(ideal.read(0.3), 0.3);
+        assert_eq!(ideal.read(0.3, 0.0), 0.3);
         truth.model = WorldModel::Realistic;
         let biases: Vec<f64> = (0..20).map(|seed| ClimbSensor::new(seed, &params, &truth, false).bias_mps).collect();
         assert!(biases.iter().all(|b| b.abs() <= params.climb_bias_mps));
@@ -621,7 +634,7 @@ mod tests {
         assert_eq!(ClimbSensor::new(3, &params, &truth, true).bias_mps, 0.0, "held nominal with the IMU");
         let mut s = ClimbSensor::new(4, &params, &truth, false);
         let n = 20_000;
-        let reads: Vec<f64> = (0..n).map(|_| s.read(0.0) - s.bias_mps).collect();
+        let reads: Vec<f64> = (0..n).map(|i| s.read(0.0, i as f64 * CLIMB_UPDATE_S) - s.bias_mps).collect();
         let sd = (reads.iter().map(|r| r * r).sum::<f64>() / n as f64).sqrt();
         assert!((sd - params.climb_noise_mps).abs() < 0.005, "{sd}");
     }
