@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::control::pan_tilt::{PanTiltConfig, PanTiltController};
 use crate::control::safety::{CommandClamp, SafetyConfig};
 use crate::control::{ControlConfig, ControlInput, FlightController};
+use crate::estimate::height_rate::HeightRateCheck;
 use crate::estimate::motion::{frame_acceleration, MotionFilter, MotionFilterConfig, MotionState, TurnRateFilter};
 use crate::estimate::noise::NoiseScale;
 use crate::estimate::{Estimate, EstimateError, Estimator, EstimatorConfig, Observation};
@@ -127,6 +128,9 @@ pub struct FlightStack {
     last_valid: Option<(f64, Estimate)>,
     last_command: CtrlInput,
     turn_rate: TurnRateFilter,
+    /// The autopilot's height rate is used for blind holds only once it agrees with the
+    /// camera's.
+    height_rate: HeightRateCheck,
 }
 
 impl FlightStack {
@@ -142,6 +146,7 @@ impl FlightStack {
             last_valid: None,
             last_command: CtrlInput::default(),
             turn_rate: TurnRateFilter::default(),
+            height_rate: HeightRateCheck::default(),
             cfg,
         }
     }
@@ -218,6 +223,9 @@ impl FlightStack {
                         // Carrier heading = UAV inertial heading − UAV yaw in the pattern frame.
                         self.turn_rate.update(frame.t_sample_s, h - e.yaw_rad, self.noise.factor());
                     }
+                    if let (Some(m), Some(climb)) = (self.motion.predict_to(frame.t_sample_s, accel), frame.climb_mps) {
+                        self.height_rate.observe(frame.t_sample_s, m.velocity_mps.z, climb);
+                    }
                 }
             } else if self.last_valid.is_none() || !vehicle.flying {
                 // A repeat of a good frame: with the motors off (a parked carrier, a static
@@ -274,7 +282,7 @@ impl FlightStack {
             yaw_rad: yaw,
             carrier_turn_rate_rps: turn_rate,
             carrier_turn_accel_rps2: turn_accel,
-            climb_mps: frame.climb_mps,
+            climb_mps: frame.climb_mps.filter(|_| self.height_rate.trusted()),
             adapt_hover: adapt,
             xy_gain: if matches!(out.state, State::Approach | State::Landing) {
                 self.cfg.control.landing_xy_gain

@@ -289,3 +289,25 @@ fn a_blind_hold_keeps_its_height_on_the_autopilots_height_rate() {
         assert!(worst < 0.5, "seed {seed}: the hold moved {worst:.2} m in height");
     }
 }
+
+/// A firmware that counts the height downwards (the protocol gives no sign) must not
+/// turn the hold's height feedback around: its rate disagrees with the camera's, so the
+/// hold goes without it.
+#[test]
+fn a_height_rate_counted_downwards_is_not_used_for_a_hold() {
+    let s = scenario("circle-cw", |s| {
+        s.world.height_counts_down = true;
+        s.faults.camera_stall_at_s = IN_TRACKING_S;
+        s.faults.camera_stall_s = 4.0;
+    });
+    for seed in 1..5 {
+        let opts = FlightOptions { max_time_s: 60.0, record: true, ..FlightOptions::default() };
+        let r = run_flight(&s, &Config::default(), seed, opts);
+        assert_no_drop(&r);
+        let lost: Vec<_> = r.log.iter().filter(|l| l.state == "lost").collect();
+        assert!(lost.len() > 100, "seed {seed}: the stall makes a hold");
+        let start = lost[0].true_z_m;
+        let worst = lost.iter().map(|l| (l.true_z_m - start).abs()).fold(0.0, f64::max);
+        assert!(worst < 0.6, "seed {seed}: the hold moved {worst:.2} m in height");
+    }
+}

@@ -11,6 +11,7 @@
 //! Everything here is pure and allocation-free per frame.
 
 pub mod geometry;
+pub mod height_rate;
 pub mod identify;
 pub mod motion;
 pub mod noise;

@@ -90,6 +90,9 @@ pub struct WorldScenario {
     /// The RC pilot holds the thrust stick at hover while serial control is off (a
     /// safety pilot's backup); otherwise the RC thrust is at zero.
     pub rc_pilot_holds_hover: bool,
+    /// The autopilot's firmware counts `height` and `dheight` downwards (the protocol
+    /// gives their units, not their sign).
+    pub height_counts_down: bool,
 }
 
 /// `world.gesture_firmware`.
@@ -129,6 +132,7 @@ impl Default for WorldScenario {
             mass_kg: 0.0,
             gesture_firmware: GestureFirmwareScenario::Directional,
             rc_pilot_holds_hover: false,
+            height_counts_down: false,
         }
     }
 }

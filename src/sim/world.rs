@@ -252,6 +252,7 @@ impl World {
             gesture_firmware: scenario.world.gesture_firmware.into(),
             command_latency_s: truth.command_latency_s,
             command_jitter_s: truth.command_jitter_s,
+            height_counts_down: scenario.world.height_counts_down,
             ..Default::default()
         };
         let mut core = EmulatorCore::new(emulator, rng.random());

@@ -36,6 +36,9 @@ pub struct EmulatorConfig {
     pub command_jitter_s: f64,
     /// Which way this firmware's IMU angles and sticks count.
     pub axes: AxisSigns,
+    /// IMU_CALCDATA's `height` and `dheight` count downwards. The protocol gives their
+    /// units (mm, mm/s) but not their sign.
+    pub height_counts_down: bool,
 }
 
 /// The sign conventions of one low-level firmware, against irland's (roll positive right
@@ -85,6 +88,7 @@ impl Default for EmulatorConfig {
             command_latency_s: 0.0,
             command_jitter_s: 0.0,
             axes: AxisSigns::default(),
+            height_counts_down: false,
         }
     }
 }
@@ -341,8 +345,8 @@ impl EmulatorCore {
                 angle_nick_mdeg: mdeg(signed(a.imu_pitch_flipped, v.pitch_rad)),
                 angle_roll_mdeg: mdeg(signed(a.imu_roll_flipped, v.roll_rad)),
                 angle_yaw_mdeg: mdeg(signed(a.imu_yaw_flipped, v.yaw_rad).rem_euclid(std::f64::consts::TAU)),
-                height_mm: (v.height_m * 1000.0).round() as i32,
-                dheight_mmps: (v.climb_mps * 1000.0).round() as i32,
+                height_mm: (signed(self.cfg.height_counts_down, v.height_m) * 1000.0).round() as i32,
+                dheight_mmps: (signed(self.cfg.height_counts_down, v.climb_mps) * 1000.0).round() as i32,
                 acc_z_calib: 10000,
                 ..ImuCalcData::default()
             };
