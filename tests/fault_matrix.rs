@@ -279,15 +279,21 @@ fn a_blind_hold_keeps_its_height_on_the_autopilots_height_rate() {
     let mut cfg = Config::default();
     cfg.control.hover.rate_per_m_s = 1.0;
     for seed in 1..5 {
-        let opts = FlightOptions { max_time_s: 60.0, record: true, ..FlightOptions::default() };
-        let r = run_flight(&s, &cfg, seed, opts);
-        assert_no_drop(&r);
-        let lost: Vec<_> = r.log.iter().filter(|l| l.state == "lost").collect();
-        assert!(lost.len() > 100, "seed {seed}: the stall makes a hold");
-        let start = lost[0].true_z_m;
-        let worst = lost.iter().map(|l| (l.true_z_m - start).abs()).fold(0.0, f64::max);
-        assert!(worst < 0.5, "seed {seed}: the hold moved {worst:.2} m in height");
+        let moved = blind_hold_height_change_m(&s, &cfg, seed);
+        assert!(moved < 0.5, "seed {seed}: the hold moved {moved:.2} m in height");
     }
+}
+
+/// Flies `s` (which must lose the pattern in flight) and returns how far the height
+/// moved from where the hold began; the no-drop rule is checked on the way.
+fn blind_hold_height_change_m(s: &Scenario, cfg: &Config, seed: u64) -> f64 {
+    let opts = FlightOptions { max_time_s: 60.0, record: true, ..FlightOptions::default() };
+    let r = run_flight(s, cfg, seed, opts);
+    assert_no_drop(&r);
+    let lost: Vec<_> = r.log.iter().filter(|l| l.state == "lost").collect();
+    assert!(lost.len() > 100, "seed {seed}: the stall makes a hold");
+    let start = lost[0].true_z_m;
+    lost.iter().map(|l| (l.true_z_m - start).abs()).fold(0.0, f64::max)
 }
 
 /// A firmware that counts the height downwards (the protocol gives no sign) must not
@@ -301,13 +307,7 @@ fn a_height_rate_counted_downwards_is_not_used_for_a_hold() {
         s.faults.camera_stall_s = 4.0;
     });
     for seed in 1..5 {
-        let opts = FlightOptions { max_time_s: 60.0, record: true, ..FlightOptions::default() };
-        let r = run_flight(&s, &Config::default(), seed, opts);
-        assert_no_drop(&r);
-        let lost: Vec<_> = r.log.iter().filter(|l| l.state == "lost").collect();
-        assert!(lost.len() > 100, "seed {seed}: the stall makes a hold");
-        let start = lost[0].true_z_m;
-        let worst = lost.iter().map(|l| (l.true_z_m - start).abs()).fold(0.0, f64::max);
-        assert!(worst < 0.6, "seed {seed}: the hold moved {worst:.2} m in height");
+        let moved = blind_hold_height_change_m(&s, &Config::default(), seed);
+        assert!(moved < 0.6, "seed {seed}: the hold moved {moved:.2} m in height");
     }
 }

@@ -428,11 +428,9 @@ mod tests {
         assert!(a.y > 0.0);
     }
 
-    #[test]
-    fn a_blind_hold_holds_its_height_on_the_height_rate() {
-        let mut c = FlightController::new(ControlConfig::default());
-        let hover = c.hover_thrust();
-        let mut inp = ControlInput {
+    /// A step with nothing known but the flight request.
+    fn blind(flight: Flight) -> ControlInput {
+        ControlInput {
             now_s: 0.0,
             motion: None,
             yaw_rad: None,
@@ -441,8 +439,15 @@ mod tests {
             climb_mps: None,
             adapt_hover: false,
             xy_gain: 1.0,
-            flight: Flight::Level { thrust_offset: 0.0 },
-        };
+            flight,
+        }
+    }
+
+    #[test]
+    fn a_blind_hold_holds_its_height_on_the_height_rate() {
+        let mut c = FlightController::new(ControlConfig::default());
+        let hover = c.hover_thrust();
+        let mut inp = blind(Flight::Level { thrust_offset: 0.0 });
         assert_eq!(c.step(&inp).thrust as f64, hover, "no height rate: the hover estimate");
         // Climbing at 0.2 m/s for a second: less thrust, for the rate and the 0.2 m climbed.
         let mut thrust = 0;
@@ -474,17 +479,6 @@ mod tests {
     #[test]
     fn off_resets_and_commands_nothing() {
         let mut c = FlightController::new(ControlConfig::default());
-        let inp = ControlInput {
-            now_s: 0.0,
-            motion: None,
-            yaw_rad: None,
-            carrier_turn_rate_rps: 0.0,
-            carrier_turn_accel_rps2: 0.0,
-            climb_mps: None,
-            adapt_hover: false,
-            xy_gain: 1.0,
-            flight: Flight::Off,
-        };
-        assert_eq!(c.step(&inp), CtrlInput::default());
+        assert_eq!(c.step(&blind(Flight::Off)), CtrlInput::default());
     }
 }
