@@ -162,9 +162,20 @@ pub struct FlightController {
     hover: HoverThrust,
     /// The thrust of the last `Liftoff` step, to start the hover estimate from.
     liftoff_thrust: Option<f64>,
-    /// Holding level without the pattern: the time of the last step and the height
-    /// climbed since the hold began, from the autopilot's height rate.
-    blind_hold: Option<(f64, f64)>,
+    /// Holding level without the pattern, on the autopilot's height rate.
+    blind_hold: Option<BlindHold>,
+}
+
+/// What a blind hold keeps of the autopilot's height rate.
+#[derive(Debug, Clone, Copy)]
+struct BlindHold {
+    last_s: f64,
+    /// Height climbed since the hold began.
+    climbed_m: f64,
+    /// The last reading and since when it has not changed: a fused, noisy rate that
+    /// stays exactly the same is a frozen sensor, not a vehicle.
+    last_mps: f64,
+    unchanged_since_s: f64,
 }
 
 impl FlightController {
@@ -258,23 +269,38 @@ impl FlightController {
     /// hold. With it the hold keeps the height it began at (the height loop's gains on the
     /// height climbed since and on the rate), and a thrust offset (climb, sink) becomes a
     /// steady rate of about offset / kd instead of a growing one. A height rate no level
-    /// hold reaches is a sensor fault and ignored, and the correction stays within a
-    /// share of the hover thrust: a wrong reading can never take the lift away.
+    /// hold reaches is a sensor fault and ignored, so is one frozen at a value, and the
+    /// correction stays within a small share of the hover thrust: a wrong reading cannot
+    /// take the lift away.
     fn level(&mut self, thrust_offset: f64, inp: &ControlInput) -> CtrlInput {
         const PLAUSIBLE_CLIMB_MPS: f64 = 2.0;
-        const AUTHORITY: f64 = 0.15;
+        const FROZEN_AFTER_S: f64 = 0.5;
+        const AUTHORITY: f64 = 0.08;
         let z = self.cfg.z;
         let limit = (AUTHORITY * self.hover.value()).min(z.out_limit);
+        let now = inp.now_s;
         let correction = match inp.climb_mps.filter(|c| c.abs() <= PLAUSIBLE_CLIMB_MPS) {
             Some(climb) => {
-                let (t, climbed_m) = self.blind_hold.get_or_insert((inp.now_s, 0.0));
-                *climbed_m += climb * (inp.now_s - *t).clamp(0.0, 0.1);
-                *t = inp.now_s;
+                let h = self.blind_hold.get_or_insert(BlindHold {
+                    last_s: now,
+                    climbed_m: 0.0,
+                    last_mps: climb,
+                    unchanged_since_s: now,
+                });
+                h.climbed_m += climb * (now - h.last_s).clamp(0.0, 0.1);
+                h.last_s = now;
+                if climb != h.last_mps {
+                    (h.last_mps, h.unchanged_since_s) = (climb, now);
+                }
                 if thrust_offset != 0.0 {
                     // Climbing or sinking on purpose: the hold starts where that ends.
-                    *climbed_m = 0.0;
+                    h.climbed_m = 0.0;
                 }
-                (-(z.kp * *climbed_m + z.kd * climb)).clamp(-limit, limit)
+                if now - h.unchanged_since_s > FROZEN_AFTER_S {
+                    0.0
+                } else {
+                    (-(z.kp * h.climbed_m + z.kd * climb)).clamp(-limit, limit)
+                }
             }
             None => 0.0,
         };
@@ -449,15 +475,16 @@ mod tests {
         let hover = c.hover_thrust();
         let mut inp = blind(Flight::Level { thrust_offset: 0.0 });
         assert_eq!(c.step(&inp).thrust as f64, hover, "no height rate: the hover estimate");
-        // Climbing at 0.2 m/s for a second: less thrust, for the rate and the 0.2 m climbed.
+        // Climbing at about 0.1 m/s for a second (a noisy reading): less thrust, for the
+        // rate and the 0.1 m climbed.
         let mut thrust = 0;
         for i in 0..=250 {
             inp.now_s = i as f64 * 0.004;
-            inp.climb_mps = Some(0.2);
+            inp.climb_mps = Some(0.1 + if i % 2 == 0 { 0.001 } else { -0.001 });
             thrust = c.step(&inp).thrust;
         }
         let z = ControlConfig::default().z;
-        let want = hover - z.kp * 0.2 - z.kd * 0.2;
+        let want = hover - z.kp * 0.1 - z.kd * 0.1;
         assert!((thrust as f64 - want).abs() < 3.0, "{thrust} against {want}");
         // Sinking on purpose: only the rate is damped, the height is not held.
         inp.flight = Flight::Level { thrust_offset: -100.0 };
@@ -465,15 +492,23 @@ mod tests {
         inp.now_s += 0.004;
         let sink = c.step(&inp).thrust as f64;
         assert!((sink - (hover - 100.0 + z.kd * 0.1)).abs() < 1.0, "{sink}");
-        // A fast climb is corrected within 15 % of the hover thrust; a rate no hold
+        // A fast climb is corrected within 8 % of the hover thrust; a rate no hold
         // reaches is a faulty sensor and changes nothing.
         inp.flight = Flight::Level { thrust_offset: 0.0 };
         inp.climb_mps = Some(1.5);
         inp.now_s += 0.004;
-        assert_eq!(c.step(&inp).thrust, (hover * 0.85).round() as i16);
+        assert_eq!(c.step(&inp).thrust, (hover * 0.92).round() as i16);
         inp.climb_mps = Some(25.0);
         inp.now_s += 0.004;
         assert_eq!(c.step(&inp).thrust as f64, hover);
+        // A reading frozen at one value for more than half a second is a dead sensor: the
+        // hold goes back to the hover estimate.
+        for _ in 0..200 {
+            inp.now_s += 0.004;
+            thrust = c.step(&inp).thrust;
+            inp.climb_mps = Some(1.5);
+        }
+        assert_eq!(thrust as f64, hover);
     }
 
     #[test]
