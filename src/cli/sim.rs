@@ -40,6 +40,8 @@ pub fn run(args: &SimArgs) -> anyhow::Result<()> {
     cfg.estimator.method = args.estimator;
     if args.estimator == Method::Paper {
         cfg.control = ControlConfig::paper();
+        // The paper's landing descends without pausing.
+        cfg.mission.landing_max_offset_m = 0.0;
     }
     let tty = std::io::stderr().is_terminal();
     let total = args.flights;

@@ -117,6 +117,8 @@ pub static PARAMS: &[Param] = &[
     real!("MIS_RAMP_SPD", 0.05, 1.0, |t| t.stack.mission.ramp_speed_mps),
     real!("MIS_RAMP_ACC", 0.05, 3.0, |t| t.stack.mission.ramp_accel_mps2),
     real!("MIS_LAND_SPD", 0.05, 0.6, |t| t.stack.mission.landing_descent_mps),
+    real!("MIS_LAND_OFS", 0.0, 0.2, |t| t.stack.mission.landing_max_offset_m),
+    real!("MIS_LAND_PAUSE", 0.0, 30.0, |t| t.stack.mission.landing_pause_max_s),
     real!("FS_LOST_COAST", 0.05, 2.0, |t| t.stack.mission.lost_coast_s),
     Param {
         name: "FS_LOST_MODE",

@@ -158,6 +158,13 @@ pub struct MissionConfig {
     pub ramp_accel_mps2: f64,
     /// Descent speed of the landing setpoint.
     pub landing_descent_mps: f64,
+    /// The descent pauses while the estimate is farther than this from the pad centre,
+    /// and goes on once it is back within half of it (near the deck its downwash and the
+    /// ground effect at the deck's edges push an off-centre UAV farther off); 0: never
+    /// pauses. Not below `thrust_cut_below_m`, where the touchdown is under way.
+    pub landing_max_offset_m: f64,
+    /// The pauses last this long in all; then the descent goes on wherever the UAV is.
+    pub landing_pause_max_s: f64,
     /// A goal counts as reached within this distance.
     pub reached_tolerance_m: f64,
     /// Below this height above the deck a lost pattern no longer stops the landing.
@@ -237,6 +244,8 @@ impl Default for MissionConfig {
             ramp_speed_mps: 0.35,
             ramp_accel_mps2: 0.4,
             landing_descent_mps: 0.25,
+            landing_max_offset_m: 0.05,
+            landing_pause_max_s: 3.0,
             reached_tolerance_m: 0.08,
             blind_landing_below_m: 0.10,
             thrust_cut_below_m: 0.03,
@@ -322,6 +331,8 @@ impl MissionConfig {
             ("departure_settle_s", self.departure_settle_s),
             ("approach_settle_s", self.approach_settle_s),
             ("landing_overshoot_m", self.landing_overshoot_m),
+            ("landing_max_offset_m", self.landing_max_offset_m),
+            ("landing_pause_max_s", self.landing_pause_max_s),
             ("on_deck_below_m", self.on_deck_below_m),
             ("resume_wait_s", self.resume_wait_s),
             ("touchdown_confirm_s", self.touchdown_confirm_s),
@@ -508,11 +519,13 @@ enum Phase {
         ramp: SetpointRamp,
         reached_since_s: Option<f64>,
     },
-    /// `setpoint_z_m` descends; `last_z_m` is the last height seen (or held); the skids
-    /// are low since `low_since_s`; the thrust cut starts at `cut_started_s` and stands at
-    /// `thrust_scale`.
+    /// `setpoint_z_m` descends unless `paused` (for `paused_s` so far); `last_z_m` is the
+    /// last height seen (or held); the skids are low since `low_since_s`; the thrust cut
+    /// starts at `cut_started_s` and stands at `thrust_scale`.
     Landing {
         setpoint_z_m: f64,
+        paused: bool,
+        paused_s: f64,
         last_z_m: f64,
         low_since_s: Option<f64>,
         cut_started_s: Option<f64>,
@@ -1085,6 +1098,8 @@ impl Mission {
         {
             let landing = Phase::Landing {
                 setpoint_z_m: w.z,
+                paused: false,
+                paused_s: 0.0,
                 last_z_m: w.z,
                 low_since_s: None,
                 cut_started_s: None,
@@ -1099,13 +1114,35 @@ impl Mission {
         let (now, cfg) = (inp.now_s, self.cfg);
         let pad = cfg.landing_position();
         let floor = pad.z - cfg.landing_overshoot_m;
-        let Phase::Landing { setpoint_z_m, last_z_m, low_since_s, cut_started_s, thrust_scale } = &mut self.phase
+        let Phase::Landing { setpoint_z_m, paused, paused_s, last_z_m, low_since_s, cut_started_s, thrust_scale } =
+            &mut self.phase
         else {
             unreachable!("called in landing")
         };
-        *setpoint_z_m = (*setpoint_z_m - cfg.landing_descent_mps * dt).max(floor);
         *last_z_m = inp.position_m.map_or(*last_z_m, |p| p.z);
-        if cfg.skid_height_m(*last_z_m) < cfg.thrust_cut_below_m {
+        let low = cfg.skid_height_m(*last_z_m) < cfg.thrust_cut_below_m;
+        let was_paused = *paused;
+        *paused = match inp.position_m {
+            Some(p) if cfg.landing_max_offset_m > 0.0 && !low && *paused_s < cfg.landing_pause_max_s => {
+                let offset_m = (p.xy() - pad.xy()).norm();
+                if *paused {
+                    offset_m > 0.5 * cfg.landing_max_offset_m
+                } else {
+                    offset_m > cfg.landing_max_offset_m
+                }
+            }
+            _ => false,
+        };
+        if *paused {
+            *paused_s += dt;
+            if !was_paused {
+                // Hold where the UAV is rather than where the setpoint had already gone.
+                *setpoint_z_m = setpoint_z_m.max(*last_z_m);
+            }
+        } else {
+            *setpoint_z_m = (*setpoint_z_m - cfg.landing_descent_mps * dt).max(floor);
+        }
+        if low {
             let since = *low_since_s.get_or_insert(now);
             if cut_started_s.is_none() && now - since >= cfg.touchdown_confirm_s {
                 *cut_started_s = Some(now);
@@ -1122,7 +1159,7 @@ impl Mission {
             self.stopping = true;
             return Flight::StopMotors;
         }
-        let descending = *setpoint_z_m > floor;
+        let descending = !*paused && *setpoint_z_m > floor;
         Flight::Position {
             setpoint: Vector3::new(pad.x, pad.y, *setpoint_z_m),
             velocity: Vector3::new(0.0, 0.0, if descending { -cfg.landing_descent_mps } else { 0.0 }),
@@ -1402,6 +1439,81 @@ mod tests {
             assert!(t < 60.0, "stuck in {}", m.state());
         }
         assert_eq!(states, vec![State::Tracking, State::Approach, State::Landing, State::Landed]);
+    }
+
+    /// Flies a perfect follower from tracking until the landing begins; returns the time.
+    fn fly_to_landing(m: &mut Mission) -> f64 {
+        let mut t = fly_to_tracking(m);
+        let mut pos = m.config().tracking_position();
+        while m.state() != State::Landing {
+            t += 0.004;
+            if let Flight::Position { setpoint, .. } = m.step(&input(t, Some(pos), true)).flight {
+                pos = setpoint;
+            }
+            assert!(t < 60.0, "stuck in {}", m.state());
+        }
+        t
+    }
+
+    fn setpoint_z(out: &MissionOutput) -> f64 {
+        match out.flight {
+            Flight::Position { setpoint, .. } => setpoint.z,
+            other => panic!("not a position: {other:?}"),
+        }
+    }
+
+    #[test]
+    fn the_descent_pauses_while_the_uav_is_off_the_pad_centre() {
+        let mut m = Mission::new(cfg());
+        let c = *m.config();
+        let mut t = fly_to_landing(&mut m);
+        let w = c.approach_waypoint();
+        // 6 cm off the pad, above the touchdown height: the descent pauses where it is.
+        let off = w + Vector3::new(0.0, 0.06, -0.02);
+        let mut z = Vec::new();
+        for _ in 0..250 {
+            t += 0.004;
+            let out = m.step(&input(t, Some(off), true));
+            assert!(matches!(out.flight, Flight::Position { velocity, .. } if velocity.z == 0.0));
+            z.push(setpoint_z(&out));
+        }
+        assert!(z.iter().all(|&v| v >= off.z && v <= w.z), "the setpoint holds: {:?}", &z[..3]);
+        // Back within 4 cm (not yet half of 5): still paused; within 2 cm: it descends.
+        t += 0.004;
+        let held = setpoint_z(&m.step(&input(t, Some(w + Vector3::new(0.0, 0.04, -0.02)), true)));
+        assert_eq!(held, *z.last().unwrap());
+        t += 0.004;
+        let out = m.step(&input(t, Some(w + Vector3::new(0.0, 0.02, -0.02)), true));
+        assert!(setpoint_z(&out) < held, "descends again");
+        assert!(matches!(out.flight, Flight::Position { velocity, .. } if velocity.z < 0.0));
+    }
+
+    #[test]
+    fn the_descent_goes_on_once_its_pauses_are_used_up_and_not_at_touchdown() {
+        let mut m = Mission::new(cfg());
+        let c = *m.config();
+        let mut t = fly_to_landing(&mut m);
+        let off = c.approach_waypoint() + Vector3::new(0.08, 0.0, 0.0);
+        let start = t;
+        // 8 cm off for good: paused until the pause budget is spent, then it descends.
+        while setpoint_z(&m.step(&input(t, Some(off), true))) > off.z - 0.01 {
+            t += 0.004;
+            assert!(t - start < 10.0, "the descent never went on");
+        }
+        let waited = t - start;
+        assert!((c.landing_pause_max_s..c.landing_pause_max_s + 0.1).contains(&waited), "{waited}");
+
+        // Off the centre with the skids at the deck: the touchdown is not paused.
+        let mut m = Mission::new(cfg());
+        let mut t = fly_to_landing(&mut m);
+        let low = c.landing_position() + Vector3::new(0.08, 0.0, 0.01);
+        while m.state() == State::Landing {
+            t += 0.004;
+            if m.step(&input(t, Some(low), true)).flight == Flight::StopMotors {
+                break;
+            }
+            assert!(t < 60.0, "the touchdown never completed");
+        }
     }
 
     #[test]
