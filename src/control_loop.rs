@@ -409,17 +409,14 @@ impl ControlLoop {
         };
 
         // Safe point: between two steps, requests from the ground station take effect.
-        let mut event = String::new();
+        let mut notes = Vec::new();
         for req in input.requests {
             match req {
                 ToControl::Command { id, command } => self.commands.push_back((id, command)),
                 ToControl::Tunables { stack, note, .. } => {
                     self.stack.set_config(*stack);
                     tracing::info!("{note}");
-                    if !event.is_empty() {
-                        event.push_str("; ");
-                    }
-                    event.push_str(&note);
+                    notes.push(note);
                 }
             }
         }
@@ -437,11 +434,14 @@ impl ControlLoop {
                 self.landing_started_s = Some(now);
             }
             self.transitions.push(t.clone());
-            event = match event.is_empty() {
-                true => format!("state: {} ({})", t.to, t.reason),
-                false => format!("state: {} ({}); {event}", t.to, t.reason),
-            };
         }
+        if let Some(text) = &out.notice {
+            to_gcs.push(FromControl::Text { severity: MavSeverity::MAV_SEVERITY_NOTICE, text: text.clone() });
+            tracing::info!("{text}");
+        }
+        // The record's event column: the state change first, then the notice, then notes.
+        let state_change = out.transition.as_ref().map(|t| format!("state: {} ({})", t.to, t.reason));
+        let event = state_change.into_iter().chain(out.notice.clone()).chain(notes).collect::<Vec<_>>().join("; ");
         let snapshot = Snapshot {
             t_s: now,
             state: out.state,

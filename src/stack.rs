@@ -105,6 +105,8 @@ pub struct StackOutput {
     pub state: State,
     pub transition: Option<Transition>,
     pub refused: Option<Refusal>,
+    /// The mission's word to the operator that changes no state (a paused descent).
+    pub notice: Option<String>,
     pub estimate: Result<Estimate, EstimateError>,
     pub motion: Option<MotionState>,
     pub setpoint: Option<Vector3<f64>>,
@@ -321,6 +323,7 @@ impl FlightStack {
             state: out.state,
             transition: out.transition,
             refused: out.refused,
+            notice: out.notice,
             estimate,
             motion,
             setpoint,

@@ -496,6 +496,8 @@ pub struct MissionOutput {
     pub transition: Option<Transition>,
     /// A command that was refused in this state, with why.
     pub refused: Option<Refusal>,
+    /// Something the operator should hear of that changes no state (a paused descent).
+    pub notice: Option<String>,
 }
 
 /// What the mission knows in each state, beside what it always knows.
@@ -862,7 +864,13 @@ impl Mission {
         }
         if self.stopping {
             if inp.flying {
-                return MissionOutput { state: self.state(), flight: Flight::StopMotors, transition, refused };
+                return MissionOutput {
+                    state: self.state(),
+                    flight: Flight::StopMotors,
+                    transition,
+                    refused,
+                    notice: None,
+                };
             }
             self.stopping = false;
             match self.state() {
@@ -896,6 +904,7 @@ impl Mission {
             transition = self.begin_approach(inp, &format!("battery low ({v:.2} V): landing"));
         }
 
+        let mut notice = None;
         let flight = match self.phase {
             Phase::Idle | Phase::Landed => self.on_deck(inp, &mut transition),
             Phase::Manual => Flight::Release,
@@ -903,10 +912,10 @@ impl Mission {
             Phase::Departure { .. } => self.departure(inp, &mut transition),
             Phase::Tracking { .. } => self.tracking(inp, &mut transition),
             Phase::Approach { .. } => self.approach(inp, &mut transition),
-            Phase::Landing { .. } => self.landing(inp, dt),
+            Phase::Landing { .. } => self.landing(inp, dt, &mut notice),
             Phase::Lost { .. } => self.lost(inp, &mut transition),
         };
-        MissionOutput { state: self.state(), flight, transition, refused }
+        MissionOutput { state: self.state(), flight, transition, refused, notice }
     }
 
     /// Motors off on the deck; motors running without a mission (a restart in flight, a
@@ -1110,7 +1119,7 @@ impl Mission {
         flight
     }
 
-    fn landing(&mut self, inp: &MissionInput, dt: f64) -> Flight {
+    fn landing(&mut self, inp: &MissionInput, dt: f64, notice: &mut Option<String>) -> Flight {
         let (now, cfg) = (inp.now_s, self.cfg);
         let pad = cfg.landing_position();
         let floor = pad.z - cfg.landing_overshoot_m;
@@ -1122,16 +1131,22 @@ impl Mission {
         *last_z_m = inp.position_m.map_or(*last_z_m, |p| p.z);
         let low = cfg.skid_height_m(*last_z_m) < cfg.thrust_cut_below_m;
         let was_paused = *paused;
-        *paused = match inp.position_m {
-            Some(p) if cfg.landing_max_offset_m > 0.0 && !low && *paused_s < cfg.landing_pause_max_s => {
-                let offset_m = (p.xy() - pad.xy()).norm();
-                if *paused {
-                    offset_m > 0.5 * cfg.landing_max_offset_m
-                } else {
-                    offset_m > cfg.landing_max_offset_m
-                }
+        let offset_m = inp.position_m.map(|p| (p.xy() - pad.xy()).norm());
+        // A frame without the pattern changes nothing (the lost-pattern rule handles more).
+        *paused = cfg.landing_max_offset_m > 0.0
+            && !low
+            && *paused_s < cfg.landing_pause_max_s
+            && offset_m.map_or(was_paused, |off| {
+                off > if was_paused { 0.5 * cfg.landing_max_offset_m } else { cfg.landing_max_offset_m }
+            });
+        let off = offset_m.map_or_else(|| "the pad not in view".into(), |o| format!("{:.1} cm off the pad", o * 100.0));
+        *notice = match (was_paused, *paused) {
+            (false, true) => Some(format!("landing: descent paused, {off}")),
+            (true, false) if *paused_s >= cfg.landing_pause_max_s => {
+                Some(format!("landing: pause time used up, descending {off}"))
             }
-            _ => false,
+            (true, false) => Some(format!("landing: descent goes on, {off}")),
+            _ => None,
         };
         if *paused {
             *paused_s += dt;
@@ -1471,13 +1486,20 @@ mod tests {
         // 6 cm off the pad, above the touchdown height: the descent pauses where it is.
         let off = w + Vector3::new(0.0, 0.06, -0.02);
         let mut z = Vec::new();
+        let mut notices = Vec::new();
         for _ in 0..250 {
             t += 0.004;
             let out = m.step(&input(t, Some(off), true));
+            notices.extend(out.notice.clone());
             assert!(matches!(out.flight, Flight::Position { velocity, .. } if velocity.z == 0.0));
             z.push(setpoint_z(&out));
         }
         assert!(z.iter().all(|&v| v >= off.z && v <= w.z), "the setpoint holds: {:?}", &z[..3]);
+        assert_eq!(notices, ["landing: descent paused, 6.0 cm off the pad"], "told once");
+        // A frame without the pattern keeps the pause.
+        t += 0.004;
+        let out = m.step(&input(t, None, true));
+        assert!(out.notice.is_none() && setpoint_z(&out) == *z.last().unwrap());
         // Back within 4 cm (not yet half of 5): still paused; within 2 cm: it descends.
         t += 0.004;
         let held = setpoint_z(&m.step(&input(t, Some(w + Vector3::new(0.0, 0.04, -0.02)), true)));
@@ -1485,6 +1507,7 @@ mod tests {
         t += 0.004;
         let out = m.step(&input(t, Some(w + Vector3::new(0.0, 0.02, -0.02)), true));
         assert!(setpoint_z(&out) < held, "descends again");
+        assert_eq!(out.notice.as_deref(), Some("landing: descent goes on, 2.0 cm off the pad"));
         assert!(matches!(out.flight, Flight::Position { velocity, .. } if velocity.z < 0.0));
     }
 
@@ -1496,10 +1519,23 @@ mod tests {
         let off = c.approach_waypoint() + Vector3::new(0.08, 0.0, 0.0);
         let start = t;
         // 8 cm off for good: paused until the pause budget is spent, then it descends.
-        while setpoint_z(&m.step(&input(t, Some(off), true))) > off.z - 0.01 {
+        let mut notices = Vec::new();
+        loop {
+            let out = m.step(&input(t, Some(off), true));
+            notices.extend(out.notice.clone());
+            if setpoint_z(&out) < off.z - 0.01 {
+                break;
+            }
             t += 0.004;
             assert!(t - start < 10.0, "the descent never went on");
         }
+        assert_eq!(
+            notices,
+            [
+                "landing: descent paused, 8.0 cm off the pad",
+                "landing: pause time used up, descending 8.0 cm off the pad"
+            ]
+        );
         let waited = t - start;
         assert!((c.landing_pause_max_s..c.landing_pause_max_s + 0.1).contains(&waited), "{waited}");
 
