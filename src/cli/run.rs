@@ -7,6 +7,7 @@ use crate::daemon::{self, Exit};
 
 #[derive(Debug, clap::Args)]
 pub struct RunArgs {
+    /// The TOML configuration file (config/irland.toml on the UAV, config/sim.toml simulated).
     #[arg(long)]
     pub config: PathBuf,
     /// Override a config key, the value written as in the TOML file

@@ -1,4 +1,4 @@
-//! What the operator sees on the terminal: a line per state change and a live status
+//! What the operator sees on the terminal: a line per state change or notice and a live status
 //! line (plain lines once a second when stderr is not a terminal).
 
 use std::io::{IsTerminal, Write};
@@ -28,6 +28,9 @@ impl Status {
     pub fn update(&mut self, now_s: f64, out: &StackOutput, battery_v: Option<f64>, link_ok: bool) {
         if let Some(t) = &out.transition {
             self.line(&format!("[{:8.2} s] {} → {}: {}", now_s, t.from, t.to, t.reason));
+        }
+        if let Some(notice) = &out.notice {
+            self.line(&format!("[{now_s:8.2} s] {notice}"));
         }
         let interval = if self.tty { 0.2 } else { 1.0 };
         if now_s - self.last_print_s < interval {
