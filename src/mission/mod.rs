@@ -608,6 +608,9 @@ const DECK_SAMPLES: u32 = 10;
 const DECK_SAMPLES_MAX: u32 = 50;
 /// Steps in a row above the deck that count as a lift-off.
 const LIFTOFF_STEPS: u32 = 3;
+/// A paused descent stays paused through a dropped frame or two; blind for longer it goes
+/// on (a blind hover near the deck drifts).
+const PAUSE_BLIND_S: f64 = 0.1;
 
 impl DeckHeight {
     fn add(&mut self, z_m: f64, dt_s: f64) {
@@ -1123,6 +1126,7 @@ impl Mission {
         let (now, cfg) = (inp.now_s, self.cfg);
         let pad = cfg.landing_position();
         let floor = pad.z - cfg.landing_overshoot_m;
+        let seen_lately = self.last_seen_s.is_some_and(|t| now - t <= PAUSE_BLIND_S);
         let Phase::Landing { setpoint_z_m, paused, paused_s, last_z_m, low_since_s, cut_started_s, thrust_scale } =
             &mut self.phase
         else {
@@ -1132,11 +1136,10 @@ impl Mission {
         let low = cfg.skid_height_m(*last_z_m) < cfg.thrust_cut_below_m;
         let was_paused = *paused;
         let offset_m = inp.position_m.map(|p| (p.xy() - pad.xy()).norm());
-        // A frame without the pattern changes nothing (the lost-pattern rule handles more).
         *paused = cfg.landing_max_offset_m > 0.0
             && !low
             && *paused_s < cfg.landing_pause_max_s
-            && offset_m.map_or(was_paused, |off| {
+            && offset_m.map_or(was_paused && seen_lately, |off| {
                 off > if was_paused { 0.5 * cfg.landing_max_offset_m } else { cfg.landing_max_offset_m }
             });
         let off = offset_m.map_or_else(|| "the pad not in view".into(), |o| format!("{:.1} cm off the pad", o * 100.0));
@@ -1496,7 +1499,7 @@ mod tests {
         }
         assert!(z.iter().all(|&v| v >= off.z && v <= w.z), "the setpoint holds: {:?}", &z[..3]);
         assert_eq!(notices, ["landing: descent paused, 6.0 cm off the pad"], "told once");
-        // A frame without the pattern keeps the pause.
+        // A dropped frame keeps the pause.
         t += 0.004;
         let out = m.step(&input(t, None, true));
         assert!(out.notice.is_none() && setpoint_z(&out) == *z.last().unwrap());
@@ -1509,6 +1512,28 @@ mod tests {
         assert!(setpoint_z(&out) < held, "descends again");
         assert_eq!(out.notice.as_deref(), Some("landing: descent goes on, 2.0 cm off the pad"));
         assert!(matches!(out.flight, Flight::Position { velocity, .. } if velocity.z < 0.0));
+    }
+
+    #[test]
+    fn a_paused_descent_blind_near_the_deck_goes_on() {
+        let mut m = Mission::new(cfg());
+        let c = *m.config();
+        let mut t = fly_to_landing(&mut m);
+        // 6 cm off with the skids 6 cm up (below the blind-landing height): paused.
+        let low_off = c.landing_position() + Vector3::new(0.0, 0.06, 0.06);
+        t += 0.004;
+        let held = setpoint_z(&m.step(&input(t, Some(low_off), true)));
+        let mut notices = Vec::new();
+        let mut z = held;
+        for _ in 0..75 {
+            t += 0.004;
+            let out = m.step(&input(t, None, true));
+            assert_eq!(out.state, State::Landing, "lands blind");
+            notices.extend(out.notice.clone());
+            z = setpoint_z(&out);
+        }
+        assert_eq!(notices, ["landing: descent goes on, the pad not in view"]);
+        assert!(z < held - 0.03, "descending blind: {held} → {z}");
     }
 
     #[test]
