@@ -311,3 +311,27 @@ fn a_height_rate_counted_downwards_is_not_used_for_a_hold() {
         assert!(moved < 0.6, "seed {seed}: the hold moved {moved:.2} m in height");
     }
 }
+
+/// Landings that pause again and again (a 1.5 cm gate, so that the realistic world's
+/// downwash trips it) still end on the deck, within the pause time, never dropping the
+/// vehicle: a pause is only ever a held height above the touchdown.
+#[test]
+fn landings_that_pause_again_and_again_still_land_on_the_deck() {
+    let s = scenario("circle-cw", |_| {});
+    let mut cfg = Config::default();
+    cfg.mission.landing_max_offset_m = 0.015;
+    let mut paused_flights = 0;
+    for seed in 1..=8 {
+        let r = run_flight(&s, &cfg, seed, FlightOptions { max_time_s: 60.0, ..FlightOptions::default() });
+        let pauses = r.notices.iter().filter(|(_, n)| n.contains("descent paused")).count();
+        let landing_s = r.transitions.iter().find(|t| t.to == State::Landing).map(|t| t.at_s);
+        let landed_s = r.transitions.iter().find(|t| t.to == State::Landed).map(|t| t.at_s);
+        assert_landed(&r);
+        let took = landed_s.unwrap() - landing_s.unwrap();
+        // An unpaused landing takes about 2 s (descent, touchdown, stepwise thrust cut);
+        // the pauses add their time, and each restarts the descent where the UAV was.
+        assert!(took < 4.0 + cfg.mission.landing_pause_max_s, "the landing took {took:.1} s");
+        paused_flights += usize::from(pauses > 0);
+    }
+    assert!(paused_flights >= 6, "only {paused_flights} of 8 landings paused");
+}

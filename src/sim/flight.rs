@@ -95,6 +95,8 @@ pub struct FlightResult {
     pub restarts: u32,
     /// Ground-station commands the loop refused: when, and why.
     pub refusals: Vec<(f64, &'static str)>,
+    /// The mission's notices (a paused descent): when, and what.
+    pub notices: Vec<(f64, String)>,
 }
 
 /// The no-drop rule judged from the world's side (`docs/safety.md`): the motors stop and
@@ -239,6 +241,7 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
         safety: SafetyAudit::default(),
         restarts: 0,
         refusals: Vec::new(),
+        notices: Vec::new(),
     };
     let poll_every = (1.0 / cfg.camera.rate_hz / PHYSICS_DT_S).round().max(1.0) as u64;
     let cmd_every = (1.0 / link.command_rate_hz / PHYSICS_DT_S).round() as u64;
@@ -330,6 +333,9 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
             world.carrier_fast = out.state == State::Tracking;
             if let Some(t) = &out.transition {
                 result.transitions.push(t.clone());
+            }
+            if let Some(n) = &out.notice {
+                result.notices.push((now, n.clone()));
             }
             let truth = world.truth();
             was_airborne |= out.state.airborne() && !world.on_deck();
