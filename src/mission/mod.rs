@@ -521,13 +521,12 @@ enum Phase {
         ramp: SetpointRamp,
         reached_since_s: Option<f64>,
     },
-    /// `setpoint_z_m` descends unless `paused` (for `paused_s` so far); `last_z_m` is the
-    /// last height seen (or held); the skids are low since `low_since_s`; the thrust cut
-    /// starts at `cut_started_s` and stands at `thrust_scale`.
+    /// `setpoint_z_m` descends unless `pause` holds it; `last_z_m` is the last height seen
+    /// (or held); the skids are low since `low_since_s`; the thrust cut starts at
+    /// `cut_started_s` and stands at `thrust_scale`.
     Landing {
         setpoint_z_m: f64,
-        paused: bool,
-        paused_s: f64,
+        pause: DescentPause,
         last_z_m: f64,
         low_since_s: Option<f64>,
         cut_started_s: Option<f64>,
@@ -611,6 +610,48 @@ const LIFTOFF_STEPS: u32 = 3;
 /// A paused descent stays paused through a dropped frame or two; blind for longer it goes
 /// on (a blind hover near the deck drifts).
 const PAUSE_BLIND_S: f64 = 0.1;
+
+/// The landing's descent gate: the descent pauses while the UAV is off the pad centre
+/// (near the deck, its downwash and the ground effect at the deck's edges push an
+/// off-centre UAV farther off), for at most `landing_pause_max_s` in all.
+#[derive(Debug, Clone, Copy, Default)]
+struct DescentPause {
+    paused: bool,
+    paused_s: f64,
+}
+
+impl DescentPause {
+    /// One step with the estimate's distance from the pad centre (`None`: no pattern),
+    /// whether the touchdown is under way and whether the pattern was seen lately.
+    /// Returns what to tell the operator when the pause begins or ends.
+    fn step(
+        &mut self,
+        cfg: &MissionConfig,
+        offset_m: Option<f64>,
+        touchdown: bool,
+        seen_lately: bool,
+        dt: f64,
+    ) -> Option<String> {
+        let was_paused = self.paused;
+        let limit_m = if was_paused { 0.5 * cfg.landing_max_offset_m } else { cfg.landing_max_offset_m };
+        self.paused = cfg.landing_max_offset_m > 0.0
+            && !touchdown
+            && self.paused_s < cfg.landing_pause_max_s
+            && offset_m.map_or(was_paused && seen_lately, |off| off > limit_m);
+        if self.paused {
+            self.paused_s += dt;
+        }
+        let off = offset_m.map_or_else(|| "the pad not in view".into(), |o| format!("{:.1} cm off the pad", o * 100.0));
+        match (was_paused, self.paused) {
+            (false, true) => Some(format!("landing: descent paused, {off}")),
+            (true, false) if self.paused_s >= cfg.landing_pause_max_s => {
+                Some(format!("landing: pause time used up, descending {off}"))
+            }
+            (true, false) => Some(format!("landing: descent goes on, {off}")),
+            _ => None,
+        }
+    }
+}
 
 impl DeckHeight {
     fn add(&mut self, z_m: f64, dt_s: f64) {
@@ -1110,8 +1151,7 @@ impl Mission {
         {
             let landing = Phase::Landing {
                 setpoint_z_m: w.z,
-                paused: false,
-                paused_s: 0.0,
+                pause: DescentPause::default(),
                 last_z_m: w.z,
                 low_since_s: None,
                 cut_started_s: None,
@@ -1127,38 +1167,21 @@ impl Mission {
         let pad = cfg.landing_position();
         let floor = pad.z - cfg.landing_overshoot_m;
         let seen_lately = self.last_seen_s.is_some_and(|t| now - t <= PAUSE_BLIND_S);
-        let Phase::Landing { setpoint_z_m, paused, paused_s, last_z_m, low_since_s, cut_started_s, thrust_scale } =
+        let Phase::Landing { setpoint_z_m, pause, last_z_m, low_since_s, cut_started_s, thrust_scale } =
             &mut self.phase
         else {
             unreachable!("called in landing")
         };
         *last_z_m = inp.position_m.map_or(*last_z_m, |p| p.z);
         let low = cfg.skid_height_m(*last_z_m) < cfg.thrust_cut_below_m;
-        let was_paused = *paused;
         let offset_m = inp.position_m.map(|p| (p.xy() - pad.xy()).norm());
-        *paused = cfg.landing_max_offset_m > 0.0
-            && !low
-            && *paused_s < cfg.landing_pause_max_s
-            && offset_m.map_or(was_paused && seen_lately, |off| {
-                off > if was_paused { 0.5 * cfg.landing_max_offset_m } else { cfg.landing_max_offset_m }
-            });
-        let off = offset_m.map_or_else(|| "the pad not in view".into(), |o| format!("{:.1} cm off the pad", o * 100.0));
-        *notice = match (was_paused, *paused) {
-            (false, true) => Some(format!("landing: descent paused, {off}")),
-            (true, false) if *paused_s >= cfg.landing_pause_max_s => {
-                Some(format!("landing: pause time used up, descending {off}"))
-            }
-            (true, false) => Some(format!("landing: descent goes on, {off}")),
-            _ => None,
-        };
-        if *paused {
-            *paused_s += dt;
-            if !was_paused {
-                // Hold where the UAV is rather than where the setpoint had already gone.
-                *setpoint_z_m = setpoint_z_m.max(*last_z_m);
-            }
-        } else {
+        let was_paused = pause.paused;
+        *notice = pause.step(&cfg, offset_m, low, seen_lately, dt);
+        if !pause.paused {
             *setpoint_z_m = (*setpoint_z_m - cfg.landing_descent_mps * dt).max(floor);
+        } else if !was_paused {
+            // Hold where the UAV is rather than where the setpoint had already gone.
+            *setpoint_z_m = setpoint_z_m.max(*last_z_m);
         }
         if low {
             let since = *low_since_s.get_or_insert(now);
@@ -1177,7 +1200,7 @@ impl Mission {
             self.stopping = true;
             return Flight::StopMotors;
         }
-        let descending = !*paused && *setpoint_z_m > floor;
+        let descending = !pause.paused && *setpoint_z_m > floor;
         Flight::Position {
             setpoint: Vector3::new(pad.x, pad.y, *setpoint_z_m),
             velocity: Vector3::new(0.0, 0.0, if descending { -cfg.landing_descent_mps } else { 0.0 }),
