@@ -71,9 +71,7 @@ fn the_rc_switch_hands_control_back_to_the_pilot() {
 #[test]
 fn paper_mode_flies_the_same_world() {
     let s = Scenario::built_in("circle-cw").unwrap();
-    let mut cfg = Config::default();
-    cfg.estimator.method = irland::estimate::Method::Paper;
-    cfg.control = irland::control::ControlConfig::paper();
+    let cfg = Config::paper_mode();
     let ok = (1..=4).filter(|&seed| run_flight(&s, &cfg, seed, FlightOptions::default()).success).count();
     assert!(ok >= 2, "paper mode landed {ok}/4");
 }

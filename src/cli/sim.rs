@@ -6,7 +6,6 @@ use std::path::PathBuf;
 use anyhow::Context;
 
 use crate::config::Config;
-use crate::control::ControlConfig;
 use crate::estimate::Method;
 use crate::sim::montecarlo;
 use crate::sim::scenario::Scenario;
@@ -36,13 +35,10 @@ pub fn run(args: &SimArgs) -> anyhow::Result<()> {
     if args.flights == 0 {
         anyhow::bail!("--flights must be at least 1");
     }
-    let mut cfg = Config::default();
-    cfg.estimator.method = args.estimator;
-    if args.estimator == Method::Paper {
-        cfg.control = ControlConfig::paper();
-        // The paper's landing descends without pausing.
-        cfg.mission.landing_max_offset_m = 0.0;
-    }
+    let cfg = match args.estimator {
+        Method::Paper => Config::paper_mode(),
+        Method::Refined => Config::default(),
+    };
     let tty = std::io::stderr().is_terminal();
     let total = args.flights;
     let step = (total / 20).max(1);

@@ -48,10 +48,6 @@ impl HeightRateCheck {
     pub fn trusted(&self) -> bool {
         self.trusted
     }
-
-    pub fn reset(&mut self) {
-        *self = HeightRateCheck::default();
-    }
 }
 
 #[cfg(test)]
