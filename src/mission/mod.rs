@@ -618,9 +618,20 @@ const PAUSE_BLIND_S: f64 = 0.1;
 struct DescentPause {
     paused: bool,
     paused_s: f64,
+    /// The last pause's hold height: a later pause holds no higher, so that pauses
+    /// cannot ratchet a UAV that bobbed up while it waited back up to the waypoint.
+    held_m: Option<f64>,
 }
 
 impl DescentPause {
+    /// Where a pause that begins now holds: where the UAV is rather than where the
+    /// setpoint had already gone, but not above the previous pause.
+    fn hold_height_m(&mut self, setpoint_z_m: f64, uav_z_m: f64) -> f64 {
+        let hold = setpoint_z_m.max(uav_z_m).min(self.held_m.unwrap_or(f64::INFINITY));
+        self.held_m = Some(hold);
+        hold
+    }
+
     /// One step with the estimate's distance from the pad centre (`None`: no pattern),
     /// whether the touchdown is under way and whether the pattern was seen lately.
     /// Returns what to tell the operator when the pause begins or ends.
@@ -1180,8 +1191,7 @@ impl Mission {
         if !pause.paused {
             *setpoint_z_m = (*setpoint_z_m - cfg.landing_descent_mps * dt).max(floor);
         } else if !was_paused {
-            // Hold where the UAV is rather than where the setpoint had already gone.
-            *setpoint_z_m = setpoint_z_m.max(*last_z_m);
+            *setpoint_z_m = pause.hold_height_m(*setpoint_z_m, *last_z_m);
         }
         if low {
             let since = *low_since_s.get_or_insert(now);
@@ -1535,6 +1545,29 @@ mod tests {
         assert!(setpoint_z(&out) < held, "descends again");
         assert_eq!(out.notice.as_deref(), Some("landing: descent goes on, 2.0 cm off the pad"));
         assert!(matches!(out.flight, Flight::Position { velocity, .. } if velocity.z < 0.0));
+    }
+
+    #[test]
+    fn a_later_pause_holds_no_higher_than_the_one_before() {
+        let mut m = Mission::new(cfg());
+        let c = *m.config();
+        let mut t = fly_to_landing(&mut m);
+        let pad = c.landing_position();
+        // Off the pad 6 cm above the deck: the first pause holds there.
+        let mut step = |z: f64, off: f64| {
+            t += 0.004;
+            setpoint_z(&m.step(&input(t, Some(pad + Vector3::new(0.0, off, z)), true)))
+        };
+        // Descend on the centre until the setpoint is below 6 cm over the deck.
+        while step(0.06, 0.0) > pad.z + 0.05 {}
+        let first = step(0.06, 0.06);
+        assert!((first - (pad.z + 0.06)).abs() < 1e-9, "held where the UAV is: {first}");
+        // Back on the centre, the descent goes on; then lifted to 14 cm (the deck's ground
+        // effect under a waiting UAV) and pushed off again.
+        let resumed = (0..50).map(|_| step(0.06, 0.0)).last().unwrap();
+        assert!(resumed < first, "descends again");
+        let second = step(0.14, 0.06);
+        assert!(second <= first + 1e-9, "second pause at {second} above the first at {first}");
     }
 
     #[test]
