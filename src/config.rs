@@ -600,6 +600,8 @@ mod tests {
         assert!(e.contains("g.toml") && e.contains("control.xy"), "{e}");
         let e = Config::parse("[mission]\ntracking_x_m = 4.0\n", "m.toml", &[]).unwrap_err().to_string();
         assert!(e.contains("m.toml:2") && e.contains("mission.tracking_x_m"), "{e}");
+        let e = Config::parse("[motion]\nsurface_accel_walk = -1.5\n", "f.toml", &[]).unwrap_err().to_string();
+        assert!(e.contains("f.toml:2") && e.contains("motion.surface_accel_walk"), "{e}");
     }
 
     #[test]

@@ -35,6 +35,7 @@ pub struct StackConfig {
 impl StackConfig {
     pub fn validate(&self) -> Result<(), InvalidValue> {
         self.mission.validate()?;
+        self.motion.validate()?;
         self.control.validate()?;
         self.safety.validate()?;
         let e = &self.estimator;
@@ -206,6 +207,16 @@ impl FlightStack {
             attitude_rad: frame.attitude_rad,
             ..Observation::from_slots(frame.slots)
         };
+        // The deck is under the UAV while it leaves it and while it comes back to it; the
+        // tracking position lies beyond the deck's end, over the floor.
+        let over_deck =
+            matches!(self.mission.state(), State::Start | State::Departure | State::Approach | State::Landing);
+        let skid_height_m = self
+            .motion
+            .predict_to(frame.t_sample_s, Vector3::zeros())
+            .filter(|_| over_deck)
+            .map(|m| self.cfg.mission.skid_height_m(m.position_m.z));
+        self.motion.set_skid_height(skid_height_m);
         let estimate = self.estimator.estimate_with_noise(&obs, self.noise.factor());
         if !frame.repeated {
             self.noise.observe_result(&estimate);

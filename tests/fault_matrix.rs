@@ -113,7 +113,9 @@ fn a_stuck_camera_is_a_lost_pattern_held_until_it_moves_again() {
         s.faults.camera_stuck_at_s = IN_TRACKING_S;
         s.faults.camera_stuck_s = 2.0;
     });
-    for r in blind_spell_ends_safely(&s, 1..11, 6) {
+    // 55–66 % recover (100 flights, seeds 1 and 7): of 20, 6 or more but for 1 % of
+    // worlds.
+    for r in blind_spell_ends_safely(&s, 1..21, 6) {
         let lost = r.transitions.iter().find(|t| t.to == State::Lost).expect("lost");
         assert!(lost.at_s - IN_TRACKING_S < 1.0, "{lost:?}");
     }
@@ -329,8 +331,10 @@ fn landings_that_pause_again_and_again_still_land_on_the_deck() {
         assert_landed(&r);
         let took = landed_s.unwrap() - landing_s.unwrap();
         // An unpaused landing takes about 2 s (descent, touchdown, stepwise thrust cut);
-        // the pauses add their time, and each restarts the descent where the UAV was.
-        assert!(took < 4.0 + cfg.mission.landing_pause_max_s, "the landing took {took:.1} s");
+        // the pauses add their time, and each restarts the descent where the UAV was,
+        // which the deck's ground effect may have lifted by up to 8 cm while it waited
+        // (a pause never holds higher than the one before).
+        assert!(took < 4.5 + cfg.mission.landing_pause_max_s, "the landing took {took:.1} s");
         paused_flights += usize::from(pauses > 0);
     }
     assert!(paused_flights >= 6, "only {paused_flights} of 8 landings paused");

@@ -10,6 +10,8 @@
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
+use crate::invalid::InvalidValue;
+
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MotionFilterConfig {
@@ -17,6 +19,13 @@ pub struct MotionFilterConfig {
     pub accel_noise_mps2: f64,
     /// Random-walk density of the carrier acceleration, m/s² per √s.
     pub carrier_accel_walk: f64,
+    /// The same, in x and y, with the skids less than `surface_zone_m` above the deck:
+    /// there the UAV's own downwash thrown back by the deck, and the ground effect under
+    /// each rotor, push it sideways with forces its attitude does not show and that
+    /// change faster than a carrier's speed. A filter that expects them follows the
+    /// camera more closely.
+    pub surface_accel_walk: f64,
+    pub surface_zone_m: f64,
     /// Smallest measurement σ used, metres.
     pub min_position_std_m: f64,
     /// Innovations beyond this many σ are rejected as outliers.
@@ -28,9 +37,32 @@ impl Default for MotionFilterConfig {
         MotionFilterConfig {
             accel_noise_mps2: 0.4,
             carrier_accel_walk: 0.5,
+            surface_accel_walk: 1.5,
+            // Two rotor radii of air under the skids (the rotors sit ~10 cm above them).
+            surface_zone_m: 0.2,
             min_position_std_m: 0.004,
             gate_sigma: 5.0,
         }
+    }
+}
+
+impl MotionFilterConfig {
+    pub fn validate(&self) -> Result<(), InvalidValue> {
+        for (k, v) in [
+            ("accel_noise_mps2", self.accel_noise_mps2),
+            ("carrier_accel_walk", self.carrier_accel_walk),
+            ("surface_accel_walk", self.surface_accel_walk),
+            ("min_position_std_m", self.min_position_std_m),
+            ("gate_sigma", self.gate_sigma),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(InvalidValue::new(format!("motion.{k}"), format!("must be positive (got {v})")));
+            }
+        }
+        if !(self.surface_zone_m.is_finite() && self.surface_zone_m >= 0.0) {
+            return Err(InvalidValue::new("motion.surface_zone_m", "must be 0 (off) or more"));
+        }
+        Ok(())
     }
 }
 
@@ -53,11 +85,12 @@ impl Axis {
         Self::transition(dt) * self.x + Vector3::new(0.5 * dt * dt, dt, 0.0) * accel
     }
 
-    fn predict(&mut self, dt: f64, accel: f64, cfg: &MotionFilterConfig) {
+    fn predict(&mut self, dt: f64, accel: f64, cfg: &MotionFilterConfig, near_surface: bool) {
         let f = Self::transition(dt);
         self.x = self.predicted(dt, accel);
         let qa = cfg.accel_noise_mps2.powi(2);
-        let qd = cfg.carrier_accel_walk.powi(2) * dt;
+        let walk = if near_surface { cfg.surface_accel_walk } else { cfg.carrier_accel_walk };
+        let qd = walk.powi(2) * dt;
         let g = Vector3::new(0.5 * dt * dt, dt, 0.0);
         self.p =
             f * self.p * f.transpose() + g * g.transpose() * qa + Matrix3::from_diagonal(&Vector3::new(0.0, 0.0, qd));
@@ -94,11 +127,12 @@ pub struct MotionFilter {
     t_s: f64,
     /// Consecutive gated measurements (a run means the filter has diverged).
     rejected_in_row: u32,
+    near_surface: bool,
 }
 
 impl MotionFilter {
     pub fn new(cfg: MotionFilterConfig) -> Self {
-        MotionFilter { cfg, axes: None, t_s: 0.0, rejected_in_row: 0 }
+        MotionFilter { cfg, axes: None, t_s: 0.0, rejected_in_row: 0, near_surface: false }
     }
 
     pub fn reset(&mut self) {
@@ -109,6 +143,13 @@ impl MotionFilter {
     /// New noise settings; the state is kept.
     pub fn set_config(&mut self, cfg: MotionFilterConfig) {
         self.cfg = cfg;
+    }
+
+    /// The skids' height above the deck as the stack sees it; within `surface_zone_m`
+    /// the filter expects the deck's disturbances. Unknown counts as away from it.
+    pub fn set_skid_height(&mut self, skid_height_m: Option<f64>) {
+        let zone = self.cfg.surface_zone_m;
+        self.near_surface = zone > 0.0 && skid_height_m.is_some_and(|h| h < zone);
     }
 
     pub fn initialised(&self) -> bool {
@@ -131,7 +172,9 @@ impl MotionFilter {
         }
         let dt = dt.min(0.5);
         for (i, a) in axes.iter_mut().enumerate() {
-            a.predict(dt, uav_accel[i], &self.cfg);
+            // Sideways only: the deck's extra lift is the hover estimate's to learn, and
+            // the take-off's lift-off and the touchdown are judged on this height.
+            a.predict(dt, uav_accel[i], &self.cfg, self.near_surface && i < 2);
         }
         self.t_s = t_s;
     }
@@ -199,6 +242,35 @@ mod tests {
         let s = f.predict_to(8.0, Vector3::zeros()).unwrap();
         assert!((s.carrier_accel_mps2.x - 0.3).abs() < 0.05, "{:?}", s.carrier_accel_mps2);
         assert!((s.velocity_mps.x - 0.3 * 8.0).abs() < 0.05);
+    }
+
+    /// Position error 0.15 s after an unmodelled push of 1 m/s² starts (downwash the
+    /// attitude does not show), with the skids at `skid_height_m`.
+    fn lag_after_a_push_m(skid_height_m: Option<f64>) -> f64 {
+        let mut f = MotionFilter::new(MotionFilterConfig::default());
+        let std = Vector3::repeat(0.004);
+        let (mut p, mut v, mut worst) = (0.0, 0.0, 0.0f64);
+        for i in 0..500 {
+            let t = i as f64 * 0.004;
+            if t >= 1.0 {
+                v += 1.0 * 0.004;
+                p += v * 0.004;
+            }
+            f.set_skid_height(skid_height_m);
+            f.update(t, Vector3::new(0.6, p, 0.0), std, Vector3::zeros());
+            if (1.0..=1.15).contains(&t) {
+                worst = worst.max((f.predict_to(t, Vector3::zeros()).unwrap().position_m.y - p).abs());
+            }
+        }
+        worst
+    }
+
+    #[test]
+    fn follows_a_push_more_closely_near_the_deck() {
+        let (near, away, unknown) =
+            (lag_after_a_push_m(Some(0.05)), lag_after_a_push_m(Some(0.5)), lag_after_a_push_m(None));
+        assert!(near < 0.8 * away, "near the deck {near} m, away {away} m");
+        assert_eq!(unknown, away, "an unknown height counts as away from the deck");
     }
 
     #[test]
