@@ -14,3 +14,12 @@ impl InvalidValue {
         InvalidValue { key: key.into(), message: message.into() }
     }
 }
+
+/// Every value must be finite and above zero; the first that is not is named as
+/// `section.key`.
+pub fn require_positive(section: &str, values: &[(&str, f64)]) -> Result<(), InvalidValue> {
+    match values.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
+        Some((k, v)) => Err(InvalidValue::new(format!("{section}.{k}"), format!("must be positive (got {v})"))),
+        None => Ok(()),
+    }
+}

@@ -10,7 +10,7 @@
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::invalid::InvalidValue;
+use crate::invalid::{require_positive, InvalidValue};
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -48,17 +48,16 @@ impl Default for MotionFilterConfig {
 
 impl MotionFilterConfig {
     pub fn validate(&self) -> Result<(), InvalidValue> {
-        for (k, v) in [
-            ("accel_noise_mps2", self.accel_noise_mps2),
-            ("carrier_accel_walk", self.carrier_accel_walk),
-            ("surface_accel_walk", self.surface_accel_walk),
-            ("min_position_std_m", self.min_position_std_m),
-            ("gate_sigma", self.gate_sigma),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(InvalidValue::new(format!("motion.{k}"), format!("must be positive (got {v})")));
-            }
-        }
+        require_positive(
+            "motion",
+            &[
+                ("accel_noise_mps2", self.accel_noise_mps2),
+                ("carrier_accel_walk", self.carrier_accel_walk),
+                ("surface_accel_walk", self.surface_accel_walk),
+                ("min_position_std_m", self.min_position_std_m),
+                ("gate_sigma", self.gate_sigma),
+            ],
+        )?;
         if !(self.surface_zone_m.is_finite() && self.surface_zone_m >= 0.0) {
             return Err(InvalidValue::new("motion.surface_zone_m", "must be 0 (off) or more"));
         }

@@ -322,11 +322,7 @@ impl MissionConfig {
             ("takeoff_search_rate_per_s", self.takeoff_search_rate_per_s),
             ("liftoff_detect_m", self.liftoff_detect_m),
         ];
-        for (k, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(InvalidValue::new(format!("mission.{k}"), format!("must be positive (got {v})")));
-            }
-        }
+        crate::invalid::require_positive("mission", &positive)?;
         for (k, v) in [
             ("departure_settle_s", self.departure_settle_s),
             ("approach_settle_s", self.approach_settle_s),
