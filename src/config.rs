@@ -602,6 +602,16 @@ mod tests {
         assert!(e.contains("m.toml:2") && e.contains("mission.tracking_x_m"), "{e}");
         let e = Config::parse("[motion]\nsurface_accel_walk = -1.5\n", "f.toml", &[]).unwrap_err().to_string();
         assert!(e.contains("f.toml:2") && e.contains("motion.surface_accel_walk"), "{e}");
+        let e = Config::parse(
+            "[control.ground_effect]
+rotor_radius_m = 2.0
+",
+            "r.toml",
+            &[],
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("r.toml:2") && e.contains("control.ground_effect.rotor_radius_m"), "{e}");
     }
 
     #[test]

@@ -302,6 +302,7 @@ impl FlightStack {
             } else {
                 1.0
             },
+            skid_height_over_deck_m: skid.filter(|_| matches!(out.state, State::Approach | State::Landing)),
             flight: out.flight,
         });
         let request = match out.flight {

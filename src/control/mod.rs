@@ -18,7 +18,7 @@ use crate::invalid::InvalidValue;
 use crate::mission::Flight;
 use pid::{Pid, PidGains};
 use safety::STICK_PER_DEG;
-use thrust::{HoverThrust, HoverThrustConfig};
+use thrust::{GroundEffectConfig, HoverThrust, HoverThrustConfig};
 
 pub const GRAVITY_MPS2: f64 = 9.81;
 
@@ -63,6 +63,9 @@ pub struct ControlConfig {
     /// Yaw error → yaw rate (rad → rad/s).
     pub yaw: PidGains,
     pub hover: HoverThrustConfig,
+    /// Near the deck the thrust is divided by the rotors' ground-effect ratio, so that the
+    /// hover thrust learnt higher up does not float the landing on the deck's air cushion.
+    pub ground_effect: GroundEffectConfig,
     /// Use the motion filter's velocity and carrier acceleration (feed-forward); off
     /// flies the paper's pure feedback on the raw estimate.
     pub feed_forward: bool,
@@ -88,6 +91,7 @@ impl Default for ControlConfig {
             z: PidGains { kp: 1100.0, ki: 0.0, kd: 450.0, kdd: 0.0, i_limit: 0.0, out_limit: 900.0, d_filter_s: 0.0 },
             yaw: PidGains { kp: 2.5, ki: 0.8, kd: 0.0, kdd: 0.0, i_limit: 1.2, out_limit: 2.5, d_filter_s: 0.0 },
             hover: HoverThrustConfig::default(),
+            ground_effect: GroundEffectConfig::default(),
             feed_forward: true,
             takeoff_boost: 150.0,
             latency_s: 0.02,
@@ -107,6 +111,8 @@ impl ControlConfig {
             xy: PidGains { kp: 6.0, ki: 1.0, kd: 6.5, kdd: 0.15, i_limit: 1.5, out_limit: 3.5, d_filter_s: 0.06 },
             z: PidGains { d_filter_s: 0.06, ..d.z },
             feed_forward: false,
+            // The paper flies its PIDs around the adaptive hover thrust alone.
+            ground_effect: GroundEffectConfig::OFF,
             // The paper's PIDs have one set of gains for every phase.
             landing_xy_gain: 1.0,
             ..d
@@ -117,6 +123,9 @@ impl ControlConfig {
         for (k, g) in [("xy", &self.xy), ("z", &self.z), ("yaw", &self.yaw)] {
             g.validate().map_err(|(field, e)| InvalidValue::new(format!("control.{k}.{field}"), e))?;
         }
+        self.ground_effect
+            .validate()
+            .map_err(|(field, e)| InvalidValue::new(format!("control.ground_effect.{field}"), e))?;
         if !(0.0..=0.5).contains(&self.latency_s) {
             return Err(InvalidValue::new("control.latency_s", "must be within 0–0.5"));
         }
@@ -150,6 +159,9 @@ pub struct ControlInput {
     pub adapt_hover: bool,
     /// Multiplies the xy loop's output (`landing_xy_gain` in approach and landing, else 1).
     pub xy_gain: f64,
+    /// The skids' height above the deck while approaching and landing on it (the deck's
+    /// ground effect is compensated); `None` elsewhere.
+    pub skid_height_over_deck_m: Option<f64>,
     pub flight: Flight,
 }
 
@@ -355,7 +367,9 @@ impl FlightController {
         let z_cmd = self.pid_z.step(e.z, ff.then_some(sp_vel.z - m.velocity_mps.z), now);
         // Keep the vertical component of the thrust while tilted.
         let tilt_comp = 1.0 / (roll.cos() * pitch.cos()).max(0.8);
-        let thrust = (t_h + z_cmd) * tilt_comp * thrust_scale.clamp(0.0, 1.0);
+        // The thrust command is taken as proportional to thrust, as the tilt compensation does.
+        let cushion = inp.skid_height_over_deck_m.map_or(1.0, |h| self.cfg.ground_effect.thrust_ratio(h));
+        let thrust = (t_h + z_cmd) * tilt_comp * thrust_scale.clamp(0.0, 1.0) / cushion;
 
         // Keep the nose on the pattern: the wanted yaw is the bearing of P.
         let want = m.position_m.y.atan2(m.position_m.x);
@@ -389,6 +403,7 @@ mod tests {
             climb_mps: None,
             adapt_hover: true,
             xy_gain: 1.0,
+            skid_height_over_deck_m: None,
             flight: Flight::Position {
                 setpoint: Vector3::new(1.2, 0.0, 0.2),
                 velocity: Vector3::zeros(),
@@ -414,6 +429,7 @@ mod tests {
             climb_mps: None,
             adapt_hover: true,
             xy_gain: 1.0,
+            skid_height_over_deck_m: None,
             flight: Flight::Position {
                 setpoint: Vector3::new(1.2, 0.0, 0.2),
                 velocity: Vector3::zeros(),
@@ -428,6 +444,40 @@ mod tests {
     }
 
     #[test]
+    fn the_decks_air_cushion_takes_its_share_off_the_landing_thrust() {
+        let thrust_at = |cfg: ControlConfig, skid_height_over_deck_m: Option<f64>| {
+            let mut c = FlightController::new(cfg);
+            let inp = ControlInput {
+                now_s: 0.0,
+                motion: Some(state(Vector3::new(0.6, 0.0, 0.02))),
+                yaw_rad: Some(0.0),
+                carrier_turn_rate_rps: 0.0,
+                carrier_turn_accel_rps2: 0.0,
+                climb_mps: None,
+                adapt_hover: false,
+                xy_gain: 1.0,
+                skid_height_over_deck_m,
+                flight: Flight::Position {
+                    setpoint: Vector3::new(0.6, 0.0, 0.02),
+                    velocity: Vector3::zeros(),
+                    acceleration: Vector3::zeros(),
+                    thrust_scale: 1.0,
+                },
+            };
+            c.step(&inp).thrust as f64
+        };
+        let cfg = ControlConfig::default();
+        let free = thrust_at(cfg, None);
+        let near = thrust_at(cfg, Some(0.02));
+        let ratio = cfg.ground_effect.thrust_ratio(0.02);
+        assert!(ratio > 1.03, "{ratio}");
+        assert!((near - free / ratio).abs() <= 1.0, "{near} against {free} / {ratio}");
+        // High above the deck the cushion is gone; the paper's controller has none.
+        assert!(free - thrust_at(cfg, Some(1.0)) <= 2.0);
+        assert_eq!(thrust_at(ControlConfig::paper(), Some(0.02)), thrust_at(ControlConfig::paper(), None));
+    }
+
+    #[test]
     fn holding_level_turns_with_the_carrier() {
         let mut c = FlightController::new(ControlConfig::default());
         let inp = ControlInput {
@@ -439,6 +489,7 @@ mod tests {
             climb_mps: None,
             adapt_hover: false,
             xy_gain: 1.0,
+            skid_height_over_deck_m: None,
             flight: Flight::Level { thrust_offset: 0.0 },
         };
         let out = c.step(&inp);
@@ -467,6 +518,7 @@ mod tests {
             climb_mps: None,
             adapt_hover: false,
             xy_gain: 1.0,
+            skid_height_over_deck_m: None,
             flight,
         }
     }

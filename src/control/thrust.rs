@@ -20,6 +20,51 @@ impl Default for HoverThrustConfig {
     }
 }
 
+/// The rotors, for the deck's ground effect (config `[control.ground_effect]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GroundEffectConfig {
+    /// Propeller radius; 0 leaves the ground effect uncompensated.
+    pub rotor_radius_m: f64,
+    /// Rotor plane above the skids' feet.
+    pub rotor_height_above_skids_m: f64,
+}
+
+impl Default for GroundEffectConfig {
+    /// A Hummingbird: 8-inch propellers about 10 cm above the skids.
+    fn default() -> Self {
+        GroundEffectConfig { rotor_radius_m: 0.10, rotor_height_above_skids_m: 0.10 }
+    }
+}
+
+impl GroundEffectConfig {
+    pub const OFF: GroundEffectConfig = GroundEffectConfig { rotor_radius_m: 0.0, rotor_height_above_skids_m: 0.10 };
+
+    /// Thrust in ground effect over thrust out of it with the skids `skid_height_m` above
+    /// a surface: Cheeseman & Bennett's single rotor, 1/(1 − (R/4z)²). It is the weakest
+    /// of the textbook laws (a quadrotor's neighbouring rotors add to it), and the height
+    /// loop still corrects what it misses. The law diverges at z = R/4; below R/2 it is
+    /// held (at most 4/3; 1.067 with the defaults, the skids on the deck).
+    pub fn thrust_ratio(&self, skid_height_m: f64) -> f64 {
+        let r = self.rotor_radius_m;
+        if r <= 0.0 || !skid_height_m.is_finite() {
+            return 1.0;
+        }
+        let z = (skid_height_m.max(0.0) + self.rotor_height_above_skids_m).max(0.5 * r);
+        1.0 / (1.0 - (r / (4.0 * z)).powi(2))
+    }
+
+    pub fn validate(&self) -> Result<(), (&'static str, &'static str)> {
+        if !(0.0..=0.5).contains(&self.rotor_radius_m) {
+            return Err(("rotor_radius_m", "must be within 0–0.5"));
+        }
+        if !(0.0..=0.5).contains(&self.rotor_height_above_skids_m) {
+            return Err(("rotor_height_above_skids_m", "must be within 0–0.5"));
+        }
+        Ok(())
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct HoverThrust {
     cfg: HoverThrustConfig,
@@ -63,6 +108,23 @@ impl HoverThrust {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_ground_effect_grows_towards_the_deck_and_stays_bounded() {
+        let ge = GroundEffectConfig::default();
+        let on_deck = ge.thrust_ratio(0.0);
+        // R 0.1 m, rotors 0.1 m above the skids: 1/(1 − (0.1/0.4)²).
+        assert!((on_deck - 1.0 / (1.0 - 0.0625)).abs() < 1e-12, "{on_deck}");
+        assert!(ge.thrust_ratio(-0.05) == on_deck, "below the deck is on it");
+        assert!(ge.thrust_ratio(0.05) < on_deck && ge.thrust_ratio(0.05) > ge.thrust_ratio(0.2));
+        assert!(ge.thrust_ratio(0.3) < 1.005);
+        assert_eq!(ge.thrust_ratio(f64::NAN), 1.0);
+        assert_eq!(GroundEffectConfig::OFF.thrust_ratio(0.0), 1.0);
+        // Rotors level with the skids: held at z = R/2, never the law's pole at R/4.
+        let low = GroundEffectConfig { rotor_radius_m: 0.1, rotor_height_above_skids_m: 0.0 };
+        assert!((low.thrust_ratio(0.0) - 4.0 / 3.0).abs() < 1e-12);
+        assert!(GroundEffectConfig { rotor_radius_m: -0.1, ..ge }.validate().is_err());
+    }
 
     #[test]
     fn rises_while_below_and_stays_bounded() {
