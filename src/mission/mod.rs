@@ -606,6 +606,10 @@ const LIFTOFF_STEPS: u32 = 3;
 /// A paused descent stays paused through a dropped frame or two; blind for longer it goes
 /// on (a blind hover near the deck drifts).
 const PAUSE_BLIND_S: f64 = 0.1;
+/// A thrust cut under way is withdrawn when the skids are seen this far above
+/// `thrust_cut_below_m` again: a gust or the deck's air cushion has lifted the vehicle,
+/// and cutting on would drop it from there. It begins again once they are low again.
+const CUT_WITHDRAW_ABOVE_M: f64 = 0.005;
 
 /// The landing's descent gate: the descent pauses while the UAV is off the pad centre
 /// (near the deck, its downwash and the ground effect at the deck's edges push an
@@ -1180,7 +1184,8 @@ impl Mission {
             unreachable!("called in landing")
         };
         *last_z_m = inp.position_m.map_or(*last_z_m, |p| p.z);
-        let low = cfg.skid_height_m(*last_z_m) < cfg.thrust_cut_below_m;
+        let skid_height_m = cfg.skid_height_m(*last_z_m);
+        let low = skid_height_m < cfg.thrust_cut_below_m;
         let offset_m = inp.position_m.map(|p| (p.xy() - pad.xy()).norm());
         let was_paused = pause.paused;
         *notice = pause.step(&cfg, offset_m, low, seen_lately, dt);
@@ -1196,6 +1201,14 @@ impl Mission {
             }
         } else {
             *low_since_s = None;
+            if cut_started_s.is_some() && skid_height_m > cfg.thrust_cut_below_m + CUT_WITHDRAW_ABOVE_M {
+                *cut_started_s = None;
+                *thrust_scale = 1.0;
+                *notice = Some(format!(
+                    "landing: thrust cut withdrawn, the skids {:.1} cm above the deck",
+                    skid_height_m * 100.0
+                ));
+            }
         }
         if let Some(t0) = *cut_started_s {
             // The thrust is reduced stepwise.
@@ -1627,6 +1640,47 @@ mod tests {
             }
             assert!(t < 60.0, "the touchdown never completed");
         }
+    }
+
+    #[test]
+    fn a_thrust_cut_is_withdrawn_when_the_skids_rise_again_and_begins_anew() {
+        let mut m = Mission::new(cfg());
+        let c = *m.config();
+        let mut t = fly_to_landing(&mut m);
+        let at = |skids_m: f64| c.landing_position() + Vector3::new(0.0, 0.0, skids_m);
+        let scale = |out: &MissionOutput| match out.flight {
+            Flight::Position { thrust_scale, .. } => thrust_scale,
+            f => panic!("{f:?}"),
+        };
+        let mut step = |m: &mut Mission, skids_m: f64| {
+            t += 0.004;
+            m.step(&input(t, Some(at(skids_m)), true))
+        };
+        // Skids 1 cm above the deck: confirmed, then the cut steps the thrust down.
+        let mut out = step(&mut m, 0.01);
+        for _ in 0..1000 {
+            if scale(&out) <= 0.75 {
+                break;
+            }
+            out = step(&mut m, 0.01);
+        }
+        assert!(scale(&out) <= 0.75, "the cut never began");
+        // A gust lifts the vehicle to 4 cm: full thrust again, and the operator is told.
+        let out = step(&mut m, 0.04);
+        assert_eq!(scale(&out), 1.0);
+        assert_eq!(out.notice.as_deref(), Some("landing: thrust cut withdrawn, the skids 4.0 cm above the deck"));
+        // Just above the cut height is within the margin: a cut that has begun again holds.
+        let mut out = step(&mut m, 0.01);
+        for _ in 0..1000 {
+            if scale(&out) < 1.0 {
+                break;
+            }
+            out = step(&mut m, 0.01);
+        }
+        assert!(scale(&step(&mut m, c.thrust_cut_below_m + 0.002)) < 1.0);
+        // Back low: the cut goes on to the motor stop, on the deck.
+        let stopped = (0..1000).any(|_| step(&mut m, 0.005).flight == Flight::StopMotors);
+        assert!(stopped, "the cut never finished");
     }
 
     #[test]
