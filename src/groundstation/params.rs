@@ -109,6 +109,7 @@ pub static PARAMS: &[Param] = &[
     real!("CTL_LATENCY", 0.0, 0.2, |t| t.stack.control.latency_s),
     real!("CTL_TKOFF_BOOST", -300.0, 600.0, |t| t.stack.control.takeoff_boost),
     real!("CTL_LAND_XY_GAIN", 0.5, 3.0, |t| t.stack.control.landing_xy_gain),
+    real!("CTL_GE_RADIUS", 0.0, 0.5, |t| t.stack.control.ground_effect.rotor_radius_m),
     real!("MIS_TRACK_X", 0.3, 2.5, |t| t.stack.mission.tracking_x_m),
     real!("MIS_LAND_X", 0.2, 1.5, |t| t.stack.mission.landing_x_m),
     real!("MIS_TKOFF_ALT", 0.1, 1.0, |t| t.stack.mission.takeoff_height_m),
