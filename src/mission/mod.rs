@@ -1204,10 +1204,13 @@ impl Mission {
             if cut_started_s.is_some() && skid_height_m > cfg.thrust_cut_below_m + CUT_WITHDRAW_ABOVE_M {
                 *cut_started_s = None;
                 *thrust_scale = 1.0;
-                *notice = Some(format!(
-                    "landing: thrust cut withdrawn, the skids {:.1} cm above the deck",
-                    skid_height_m * 100.0
-                ));
+                let withdrawn =
+                    format!("landing: thrust cut withdrawn, the skids {:.1} cm above the deck", skid_height_m * 100.0);
+                // A pause that begins in the same step is told too.
+                *notice = Some(match notice.take() {
+                    Some(paused) => format!("{paused}; {withdrawn}"),
+                    None => withdrawn,
+                });
             }
         }
         if let Some(t0) = *cut_started_s {
@@ -1647,39 +1650,46 @@ mod tests {
         let mut m = Mission::new(cfg());
         let c = *m.config();
         let mut t = fly_to_landing(&mut m);
-        let at = |skids_m: f64| c.landing_position() + Vector3::new(0.0, 0.0, skids_m);
+        let at = |skids_m: f64, off_m: f64| c.landing_position() + Vector3::new(off_m, 0.0, skids_m);
         let scale = |out: &MissionOutput| match out.flight {
             Flight::Position { thrust_scale, .. } => thrust_scale,
             f => panic!("{f:?}"),
         };
-        let mut step = |m: &mut Mission, skids_m: f64| {
+        let mut step = |m: &mut Mission, skids_m: f64, off_m: f64| {
             t += 0.004;
-            m.step(&input(t, Some(at(skids_m)), true))
+            m.step(&input(t, Some(at(skids_m, off_m)), true))
         };
         // Skids 1 cm above the deck: confirmed, then the cut steps the thrust down.
-        let mut out = step(&mut m, 0.01);
+        let mut out = step(&mut m, 0.01, 0.0);
         for _ in 0..1000 {
             if scale(&out) <= 0.75 {
                 break;
             }
-            out = step(&mut m, 0.01);
+            out = step(&mut m, 0.01, 0.0);
         }
         assert!(scale(&out) <= 0.75, "the cut never began");
-        // A gust lifts the vehicle to 4 cm: full thrust again, and the operator is told.
-        let out = step(&mut m, 0.04);
+        // A gust lifts the vehicle to 4 cm and 8 cm off the pad: full thrust again, the
+        // descent pauses, and the operator is told both.
+        let out = step(&mut m, 0.04, 0.08);
         assert_eq!(scale(&out), 1.0);
-        assert_eq!(out.notice.as_deref(), Some("landing: thrust cut withdrawn, the skids 4.0 cm above the deck"));
+        assert_eq!(
+            out.notice.as_deref(),
+            Some(
+                "landing: descent paused, 8.0 cm off the pad; \
+                 landing: thrust cut withdrawn, the skids 4.0 cm above the deck"
+            )
+        );
         // Just above the cut height is within the margin: a cut that has begun again holds.
-        let mut out = step(&mut m, 0.01);
+        let mut out = step(&mut m, 0.01, 0.0);
         for _ in 0..1000 {
             if scale(&out) < 1.0 {
                 break;
             }
-            out = step(&mut m, 0.01);
+            out = step(&mut m, 0.01, 0.0);
         }
-        assert!(scale(&step(&mut m, c.thrust_cut_below_m + 0.002)) < 1.0);
+        assert!(scale(&step(&mut m, c.thrust_cut_below_m + 0.002, 0.0)) < 1.0);
         // Back low: the cut goes on to the motor stop, on the deck.
-        let stopped = (0..1000).any(|_| step(&mut m, 0.005).flight == Flight::StopMotors);
+        let stopped = (0..1000).any(|_| step(&mut m, 0.005, 0.0).flight == Flight::StopMotors);
         assert!(stopped, "the cut never finished");
     }
 
