@@ -289,6 +289,8 @@ impl FlightStack {
         } else {
             (0.0, 0.0)
         };
+        // Approaching and landing, the UAV is over the deck, in its downwash and ground effect.
+        let over_deck = matches!(out.state, State::Approach | State::Landing);
         let raw = self.controller.step(&ControlInput {
             now_s,
             motion,
@@ -297,12 +299,8 @@ impl FlightStack {
             carrier_turn_accel_rps2: turn_accel,
             climb_mps: frame.climb_mps.filter(|_| self.height_rate.trusted()),
             adapt_hover: adapt,
-            xy_gain: if matches!(out.state, State::Approach | State::Landing) {
-                self.cfg.control.landing_xy_gain
-            } else {
-                1.0
-            },
-            skid_height_over_deck_m: skid.filter(|_| matches!(out.state, State::Approach | State::Landing)),
+            xy_gain: if over_deck { self.cfg.control.landing_xy_gain } else { 1.0 },
+            skid_height_over_deck_m: skid.filter(|_| over_deck),
             flight: out.flight,
         });
         let request = match out.flight {

@@ -123,9 +123,7 @@ impl ControlConfig {
         for (k, g) in [("xy", &self.xy), ("z", &self.z), ("yaw", &self.yaw)] {
             g.validate().map_err(|(field, e)| InvalidValue::new(format!("control.{k}.{field}"), e))?;
         }
-        self.ground_effect
-            .validate()
-            .map_err(|(field, e)| InvalidValue::new(format!("control.ground_effect.{field}"), e))?;
+        self.ground_effect.validate()?;
         if !(0.0..=0.5).contains(&self.latency_s) {
             return Err(InvalidValue::new("control.latency_s", "must be within 0–0.5"));
         }

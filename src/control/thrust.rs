@@ -3,6 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::invalid::InvalidValue;
+
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct HoverThrustConfig {
@@ -54,14 +56,13 @@ impl GroundEffectConfig {
         1.0 / (1.0 - (r / (4.0 * z)).powi(2))
     }
 
-    pub fn validate(&self) -> Result<(), (&'static str, &'static str)> {
-        if !(0.0..=0.5).contains(&self.rotor_radius_m) {
-            return Err(("rotor_radius_m", "must be within 0–0.5"));
+    pub fn validate(&self) -> Result<(), InvalidValue> {
+        let values =
+            [("rotor_radius_m", self.rotor_radius_m), ("rotor_height_above_skids_m", self.rotor_height_above_skids_m)];
+        match values.iter().find(|(_, v)| !(0.0..=0.5).contains(v)) {
+            Some((k, _)) => Err(InvalidValue::new(format!("control.ground_effect.{k}"), "must be within 0–0.5")),
+            None => Ok(()),
         }
-        if !(0.0..=0.5).contains(&self.rotor_height_above_skids_m) {
-            return Err(("rotor_height_above_skids_m", "must be within 0–0.5"));
-        }
-        Ok(())
     }
 }
 
