@@ -13,7 +13,7 @@ use crate::estimate::motion::MotionFilterConfig;
 use crate::estimate::EstimatorConfig;
 use crate::groundstation::params::Tunables;
 use crate::groundstation::GroundstationConfig;
-use crate::invalid::InvalidValue;
+use crate::invalid::{require_within, InvalidValue};
 use crate::mission::MissionConfig;
 use crate::stack::StackConfig;
 
@@ -458,9 +458,7 @@ impl Config {
     /// Semantic checks; the error names the key.
     pub fn validate(&self) -> Result<(), InvalidValue> {
         let bad = |k: &str, m: String| Err(InvalidValue::new(k, m));
-        if !(1.0..=1000.0).contains(&self.camera.rate_hz) {
-            return bad("camera.rate_hz", format!("{} Hz is outside 1–1000", self.camera.rate_hz));
-        }
+        require_within("camera.rate_hz", self.camera.rate_hz, 1.0, 1000.0)?;
         match self.camera.sensitivity.as_str() {
             "custom" if self.camera.custom_block1.len() != 9 || self.camera.custom_block2.len() != 2 => {
                 return bad(
@@ -503,19 +501,10 @@ impl Config {
                 );
             }
         }
-        if !(10.0..=400.0).contains(&self.servos.rate_hz) {
-            return bad("servos.rate_hz", format!("{} Hz is outside 10–400", self.servos.rate_hz));
-        }
-        if !(1.0..=200.0).contains(&self.autopilot.command_rate_hz) {
-            return bad("autopilot.command_rate_hz", format!("{} Hz is outside 1–200", self.autopilot.command_rate_hz));
-        }
+        require_within("servos.rate_hz", self.servos.rate_hz, 10.0, 400.0)?;
+        require_within("autopilot.command_rate_hz", self.autopilot.command_rate_hz, 1.0, 200.0)?;
         let c = &self.autopilot;
-        if !(1..=5).contains(&c.gesture_attempts) {
-            return Err(InvalidValue::new(
-                "autopilot.gesture_attempts",
-                format!("{} is not within 1–5", c.gesture_attempts),
-            ));
-        }
+        require_within("autopilot.gesture_attempts", c.gesture_attempts, 1, 5)?;
         if !(c.max_command_rate_hz >= c.command_rate_hz && c.max_command_rate_hz <= 500.0) {
             return bad(
                 "autopilot.max_command_rate_hz",

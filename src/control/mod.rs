@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::estimate::geometry::wrap_angle;
 use crate::estimate::motion::{frame_acceleration, MotionState};
-use crate::invalid::InvalidValue;
+use crate::invalid::{require_within, InvalidValue};
 use crate::mission::Flight;
 use pid::{Pid, PidGains};
 use safety::STICK_PER_DEG;
@@ -124,12 +124,8 @@ impl ControlConfig {
             g.validate().map_err(|(field, e)| InvalidValue::new(format!("control.{k}.{field}"), e))?;
         }
         self.ground_effect.validate()?;
-        if !(0.0..=0.5).contains(&self.latency_s) {
-            return Err(InvalidValue::new("control.latency_s", "must be within 0–0.5"));
-        }
-        if !(0.5..=3.0).contains(&self.landing_xy_gain) {
-            return Err(InvalidValue::new("control.landing_xy_gain", "must be within 0.5–3"));
-        }
+        require_within("control.latency_s", self.latency_s, 0.0, 0.5)?;
+        require_within("control.landing_xy_gain", self.landing_xy_gain, 0.5, 3.0)?;
         if !(self.hover.min < self.hover.initial && self.hover.initial < self.hover.max) {
             return Err(InvalidValue::new("control.hover.initial", "need min < initial < max"));
         }

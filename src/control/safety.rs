@@ -3,7 +3,7 @@
 use irland_hal::asctec::codec::{ctrl, CtrlInput};
 use serde::{Deserialize, Serialize};
 
-use crate::invalid::InvalidValue;
+use crate::invalid::{require_within, InvalidValue};
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -33,18 +33,14 @@ impl Default for SafetyConfig {
 
 impl SafetyConfig {
     pub fn validate(&self) -> Result<(), InvalidValue> {
-        if !(0.0..=45.0).contains(&self.max_tilt_deg) {
-            return Err(InvalidValue::new("safety.max_tilt_deg", format!("{} must be within 0–45", self.max_tilt_deg)));
-        }
+        require_within("safety.max_tilt_deg", self.max_tilt_deg, 0.0, 45.0)?;
         if !(0..=1700).contains(&self.max_yaw_stick) {
             return Err(InvalidValue::new(
                 "safety.max_yaw_stick",
                 "must be within 0–1700 (±2047 is the motor gesture)",
             ));
         }
-        if !(0..=4095).contains(&self.max_thrust_stick) {
-            return Err(InvalidValue::new("safety.max_thrust_stick", "must be within 0–4095"));
-        }
+        require_within("safety.max_thrust_stick", self.max_thrust_stick, 0, 4095)?;
         if self.max_thrust_rate_per_s.is_nan() || self.max_thrust_rate_per_s <= 0.0 {
             return Err(InvalidValue::new("safety.max_thrust_rate_per_s", "must be positive"));
         }

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::invalid::InvalidValue;
+use crate::invalid::{require_within, InvalidValue};
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -57,12 +57,8 @@ impl GroundEffectConfig {
     }
 
     pub fn validate(&self) -> Result<(), InvalidValue> {
-        let values =
-            [("rotor_radius_m", self.rotor_radius_m), ("rotor_height_above_skids_m", self.rotor_height_above_skids_m)];
-        match values.iter().find(|(_, v)| !(0.0..=0.5).contains(v)) {
-            Some((k, _)) => Err(InvalidValue::new(format!("control.ground_effect.{k}"), "must be within 0–0.5")),
-            None => Ok(()),
-        }
+        require_within("control.ground_effect.rotor_radius_m", self.rotor_radius_m, 0.0, 0.5)?;
+        require_within("control.ground_effect.rotor_height_above_skids_m", self.rotor_height_above_skids_m, 0.0, 0.5)
     }
 }
 

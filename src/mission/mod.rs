@@ -8,7 +8,7 @@ pub mod ramp;
 
 use nalgebra::Vector3;
 
-use crate::invalid::InvalidValue;
+use crate::invalid::{require_within, InvalidValue};
 use ramp::SetpointRamp;
 use serde::{Deserialize, Serialize};
 
@@ -347,9 +347,7 @@ impl MissionConfig {
             ("thrust_cut_step_fraction", self.thrust_cut_step_fraction),
             ("motors_off_thrust_fraction", self.motors_off_thrust_fraction),
         ] {
-            if !(0.0..=1.0).contains(&v) {
-                return Err(InvalidValue::new(format!("mission.{k}"), format!("{v} is not a fraction within 0–1")));
-            }
+            require_within(&format!("mission.{k}"), v, 0.0, 1.0)?;
         }
         if !(self.takeoff_search_from < self.takeoff_ceiling
             && self.takeoff_ceiling <= self.takeoff_retry_ceiling
