@@ -23,7 +23,7 @@ for s in circle-cw rotate-cw; do
   printf 'name = "%s-ideal"\n[carrier]\nmotion = "%s"\n[world]\nmodel = "ideal"\n' "$s" "$motion" > "$tmp/$s-ideal.toml"
   ./target/release/irland sim --scenario "$tmp/$s-ideal.toml" --flights 200 --json "$out/$s-ideal.json" 2>/dev/null > "$out/$s-ideal.txt"
 done
-for part in start carrier mass attitude trim imu camera mount pixel latency sway reflections downwash ground_torque; do
+for part in start carrier mass attitude trim imu camera mount pixel latency sway reflections occlusion downwash ground_torque; do
   printf 'name = "rotate-cw-without-%s"\n[carrier]\nmotion = "rotate"\n[world.nominal]\n%s = true\n' "$part" "$part" > "$tmp/$part.toml"
   ./target/release/irland sim --scenario "$tmp/$part.toml" --flights 100 --json "$out/ablation-$part.json" 2>/dev/null > /dev/null
 done

@@ -201,21 +201,20 @@ impl FlightStack {
         command: Option<Command>,
         now_s: f64,
     ) -> StackOutput {
+        let predicted = self.motion.predict_to(frame.t_sample_s, Vector3::zeros());
+        let tracked = self.last_valid.is_some_and(|(t, _)| frame.t_sample_s - t <= STALE_ESTIMATE_S);
         let obs = Observation {
             pan_rad: frame.pan_rad,
             tilt_rad: frame.tilt_rad,
             attitude_rad: frame.attitude_rad,
+            predicted_position_m: predicted.filter(|_| tracked).map(|m| m.position_m),
             ..Observation::from_slots(frame.slots)
         };
         // The deck is under the UAV while it leaves it and while it comes back to it; the
         // tracking position lies beyond the deck's end, over the floor.
         let over_deck =
             matches!(self.mission.state(), State::Start | State::Departure | State::Approach | State::Landing);
-        let skid_height_m = self
-            .motion
-            .predict_to(frame.t_sample_s, Vector3::zeros())
-            .filter(|_| over_deck)
-            .map(|m| self.cfg.mission.skid_height_m(m.position_m.z));
+        let skid_height_m = predicted.filter(|_| over_deck).map(|m| self.cfg.mission.skid_height_m(m.position_m.z));
         self.motion.set_skid_height(skid_height_m);
         let estimate = self.estimator.estimate_with_noise(&obs, self.noise.factor());
         if !frame.repeated {

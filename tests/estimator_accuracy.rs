@@ -216,6 +216,58 @@ fn three_blobs_with_the_imu_prior_are_rejected_or_within_ten_percent() {
     assert!(beyond as f64 <= 0.01 * accepted.max(1) as f64, "{beyond} of {accepted}");
 }
 
+/// One LED hidden: where the three blobs fit more than one pose, the tracking filter's
+/// prediction picks the one that continues the track (a frame whose fit is too uncertain
+/// is still refused); a prediction far from every fit gives no pose rather than the
+/// nearest wrong one.
+#[test]
+fn a_track_picks_the_pose_of_three_blobs_that_fit_more_than_one() {
+    use irland::estimate::EstimateError;
+    use rand::RngExt;
+    let cases = cases(33);
+    let est = Estimator::new(centre_config());
+    let mut rng = ChaCha8Rng::seed_from_u64(34);
+    let (mut ambiguous, mut still_ambiguous, mut resolved, mut beyond, mut off_track) = (0, 0, 0, 0, 0);
+    for c in &cases {
+        let mut slots = c.frame(0.5, &mut rng);
+        slots[rng.random_range(0..4)] = None;
+        let down = c.camera_from_pattern * Vector3::new(0.0, 0.0, -1.0);
+        let (pitch, roll) = down_to_roll_pitch(&down);
+        let obs = Observation { attitude_rad: Some((roll, pitch)), ..Observation::from_slots(slots) };
+        if est.estimate(&obs) != Err(EstimateError::Ambiguous) {
+            continue;
+        }
+        ambiguous += 1;
+        // A fresh track: a few centimetres off the truth.
+        let d = c.centre_m.norm();
+        let near = c.centre_m + Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), 0.0) * 0.02;
+        let r = est.estimate(&Observation { predicted_position_m: Some(near), ..obs });
+        still_ambiguous += usize::from(r == Err(EstimateError::Ambiguous));
+        if let Ok(e) = r {
+            resolved += 1;
+            if (e.position_m - c.centre_m).norm() > 0.1 * d {
+                beyond += 1;
+            }
+        }
+        // A track that has drifted off by a third of the distance.
+        let far = c.centre_m + Vector3::new(0.0, d / 3.0, 0.0);
+        match est.estimate(&Observation { predicted_position_m: Some(far), ..obs }) {
+            Err(_) => off_track += 1,
+            Ok(e) => assert!((e.position_m - far).norm() <= 0.1 * far.norm(), "a pose off the track: {e:?}"),
+        }
+    }
+    println!(
+        "three blobs, ambiguous: {ambiguous}/{CASES}; with a track {resolved} taken ({beyond} beyond 10 %), \
+         {still_ambiguous} still ambiguous; {off_track} refused a wrong track"
+    );
+    assert!(ambiguous >= 50, "too few ambiguous frames to test: {ambiguous}");
+    // The rest are refused for their own uncertainty (the coplanar L, T, R among them).
+    assert!(resolved as f64 >= 0.3 * ambiguous as f64, "{resolved} of {ambiguous}");
+    assert!(still_ambiguous as f64 <= 0.01 * ambiguous as f64, "{still_ambiguous} of {ambiguous}");
+    assert!(beyond as f64 <= 0.01 * resolved as f64, "{beyond} of {resolved}");
+    assert!(off_track as f64 >= 0.9 * ambiguous as f64, "{off_track} of {ambiguous}");
+}
+
 /// Roll and pitch that make `camera_down_vector(roll, pitch, 0, 0)` equal `down`.
 fn down_to_roll_pitch(down: &Vector3<f64>) -> (f64, f64) {
     // camera_down_vector = (sr·cp, cr·cp, −sp) in camera axes for zero servo angles.

@@ -52,6 +52,9 @@ fn assert_released(r: &FlightResult, why: &str) {
 fn restart_in_flight_takes_over_in_every_phase() {
     // A one-second gap (a watchdog restart) while the RC pilot holds the thrust stick at
     // hover: on the circle the pattern stays in view and the new process takes over.
+    // The world's occlusion is held nominal: a new process that starts while an LED is
+    // hidden has no track to pick a three-spot pose by, and rightly leaves the vehicle
+    // to the pilot (the rotate case below); that is not the row under test.
     for (phase, at) in [
         ("departure", IN_DEPARTURE_S),
         ("tracking", IN_TRACKING_S),
@@ -61,6 +64,7 @@ fn restart_in_flight_takes_over_in_every_phase() {
         let s = scenario("circle-cw", |s| {
             s.faults.restart_at_s = at;
             s.world.rc_pilot_holds_hover = true;
+            s.world.nominal.occlusion = true;
         });
         let r = fly(&s, 3);
         assert_eq!(r.restarts, 1);

@@ -111,6 +111,10 @@ pub struct Observation {
     pub tilt_rad: f64,
     /// IMU roll and pitch (aerospace convention), radians.
     pub attitude_rad: Option<(f64, f64)>,
+    /// Where the tracking filter expects the camera (pattern frame) at this frame. With
+    /// one LED hidden, only the three-spot poses that continue this track are taken, so
+    /// that the spots fitting more than one pose does not lose the frame.
+    pub predicted_position_m: Option<Vector3<f64>>,
 }
 
 impl Observation {
@@ -162,12 +166,18 @@ pub enum EstimateError {
     BehindPattern,
     #[error("three spots fit more than one pose")]
     Ambiguous,
+    #[error("no three-spot pose continues the track")]
+    OffTrack,
     #[error("three-spot pose too uncertain (σ = {std_m:.3} m)")]
     Uncertain { std_m: f64 },
 }
 
 /// Three-spot fits that pass the gate must agree within this share of the distance.
 const THREE_SPOT_AGREEMENT: f64 = 0.05;
+/// A three-spot fit continues the track when it lies within this share of the distance
+/// of the predicted position: a fresh track's few centimetres and the fit's own error
+/// fit inside it, the other LED assignments and mirror poses lie farther off.
+const THREE_SPOT_TRACK_GATE: f64 = 0.1;
 /// A three-spot pose is used only when its 1σ position error is below this share of the
 /// distance (so that 3σ stays within 10 %).
 const THREE_SPOT_MAX_STD: f64 = 0.033;
@@ -333,7 +343,10 @@ impl Estimator {
             ([Led::R, Led::T, Led::F], [right, upper_l, lower_l]),
         ];
         // Every hypothesis and every P3P branch is refined; all fits that pass the gate
-        // must agree, otherwise the frame is ambiguous.
+        // (and continue the track, when there is one) must agree, otherwise the frame is
+        // ambiguous.
+        let track = obs.predicted_position_m;
+        let continues = |c: &Vector3<f64>| track.is_none_or(|p| (c - p).norm() <= THREE_SPOT_TRACK_GATE * p.norm());
         let mut best: Option<(refine::Refined, [Led; 3], [Vector2<f64>; 3])> = None;
         let mut passing = [Vector3::zeros(); 16];
         let mut n_passing = 0;
@@ -345,6 +358,9 @@ impl Estimator {
             let problem = Problem { world: &world, image: &image, sigma_norm: self.sigma_norm, down_prior: prior };
             for start in p3p::solve(&bearings, &world).as_slice().iter().filter(|p| p.centre.x > 0.0) {
                 let Some(r) = refine::refine(&problem, *start, self.cfg.max_iterations) else { continue };
+                if !continues(&r.pose.centre) {
+                    continue;
+                }
                 if r.chi2 <= self.cfg.max_chi2 && n_passing < passing.len() {
                     passing[n_passing] = r.pose.centre;
                     n_passing += 1;
@@ -354,7 +370,8 @@ impl Estimator {
                 }
             }
         }
-        let (r, leds, px) = best.ok_or(EstimateError::NoSolution)?;
+        let (r, leds, px) =
+            best.ok_or(if track.is_some() { EstimateError::OffTrack } else { EstimateError::NoSolution })?;
         if r.chi2 > self.cfg.max_chi2 {
             return Err(EstimateError::Outlier { chi2: r.chi2, dof: fit_dof(3, prior.is_some()) });
         }

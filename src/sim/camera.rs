@@ -69,11 +69,13 @@ pub struct IrSensor {
     pub params: IrSensorParams,
     /// Which LED (index into `Led::ALL`) or reflection (4) sits in each slot.
     slots: [Option<usize>; 4],
+    /// An LED something stands in front of (index into `Led::ALL`): not imaged.
+    pub hidden_led: Option<usize>,
 }
 
 impl IrSensor {
     pub fn new(params: IrSensorParams) -> Self {
-        IrSensor { params, slots: [None; 4] }
+        IrSensor { params, slots: [None; 4], hidden_led: None }
     }
 
     /// True when an LED at `led` is bright enough for a camera at `cam` (pattern frame).
@@ -92,15 +94,16 @@ impl IrSensor {
     }
 
     /// Exact (noise-free) image positions of the LEDs at `leds_m`, `None` where not
-    /// visible.
+    /// visible or hidden.
     pub fn ideal_image(
         &self,
         camera_from_pattern: &Matrix3<f64>,
         cam_pos: &Vector3<f64>,
         leds_m: &[Vector3<f64>; 4],
     ) -> [Option<Vector2<f64>>; 4] {
-        leds_m.map(|p| {
-            if !self.visible(&p, cam_pos) {
+        std::array::from_fn(|i| {
+            let p = leds_m[i];
+            if self.hidden_led == Some(i) || !self.visible(&p, cam_pos) {
                 return None;
             }
             let px = self.params.camera.project(&(camera_from_pattern * (p - cam_pos)))?;
@@ -241,6 +244,17 @@ mod tests {
         assert_eq!(s.ideal_image(&facing(far), &far, &leds()).iter().flatten().count(), 0);
         let side = Vector3::new(0.5, 1.5, 0.2); // ~72° off the LED axis
         assert_eq!(s.ideal_image(&facing(side), &side, &leds()).iter().flatten().count(), 0);
+    }
+
+    #[test]
+    fn a_hidden_led_is_not_imaged_and_the_others_are() {
+        let mut s = IrSensor::new(IrSensorParams::default());
+        let c = Vector3::new(1.2, 0.1, 0.25);
+        let all = s.ideal_image(&facing(c), &c, &leds());
+        s.hidden_led = Some(2);
+        let some = s.ideal_image(&facing(c), &c, &leds());
+        assert_eq!(some[2], None);
+        assert_eq!([some[0], some[1], some[3]], [all[0], all[1], all[3]]);
     }
 
     #[test]

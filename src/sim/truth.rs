@@ -163,6 +163,8 @@ pub struct HeldNominal {
     pub sway: bool,
     /// Deck reflections near the LEDs.
     pub reflections: bool,
+    /// An LED hidden now and then.
+    pub occlusion: bool,
     /// Correlated downwash near the surface.
     pub downwash: bool,
     /// Roll/pitch torque from partial ground effect.
@@ -177,6 +179,9 @@ impl HeldNominal {
         }
         if self.reflections {
             params.near_reflection_rate = 0.0;
+        }
+        if self.occlusion {
+            params.occlusion_rate_per_s = 0.0;
         }
         if self.downwash {
             (params.downwash_lateral, params.downwash_thrust_noise) = (0.0, 0.0);

@@ -17,7 +17,7 @@ use irland_hal::servo::ServoCalibration;
 use nalgebra::{Matrix3, Vector2, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
+use rand_distr::{Distribution, Exp, Normal};
 
 use super::camera::{IrSensor, IrSensorParams};
 use super::carrier::{Carrier, CarrierParams};
@@ -67,6 +67,11 @@ pub struct WorldParams {
     pub carrier_vibration_deg: f64,
     /// Realistic world: per frame, a deck reflection close to one LED.
     pub near_reflection_rate: f64,
+    /// Realistic world: something (a skid leg, a cable, the carrier's fittings) stands
+    /// between the camera and one LED, at this many onsets a second, for a time drawn
+    /// within `occlusion_s`.
+    pub occlusion_rate_per_s: f64,
+    pub occlusion_s: (f64, f64),
     /// Contact: skid-on-foam friction, the touchdown speed the skids take, the largest
     /// tilt that still stands, restitution above `bounce_above_mps`.
     pub skid_friction: f64,
@@ -96,6 +101,8 @@ impl Default for WorldParams {
             pattern_sway_tau_s: 0.5,
             carrier_vibration_deg: 0.05,
             near_reflection_rate: 0.02,
+            occlusion_rate_per_s: 0.05,
+            occlusion_s: (0.05, 0.4),
             skid_friction: 0.5,
             skid_speed_limit_mps: 0.5,
             stand_tilt_deg: 20.0,
@@ -150,6 +157,7 @@ pub struct World {
     pub quad: Quad,
     sensor: IrSensor,
     climb: ClimbSensor,
+    occlusions: Occlusions,
     rng: ChaCha8Rng,
     wind_mean_w: Vector3<f64>,
     gust_w: Vector3<f64>,
@@ -184,6 +192,46 @@ struct ClimbSensor {
     noise_mps: f64,
     next_s: f64,
     rng: ChaCha8Rng,
+}
+
+/// Now and then one LED is hidden from the camera for a moment. Its own random stream,
+/// like the climb sensor's.
+#[derive(Debug, Clone)]
+struct Occlusions {
+    /// None in the ideal world, or held nominal.
+    onsets: Option<Exp<f64>>,
+    duration_s: (f64, f64),
+    /// The LED hidden, and until when.
+    current: Option<(usize, f64)>,
+    next_onset_s: f64,
+    rng: ChaCha8Rng,
+}
+
+impl Occlusions {
+    fn new(seed: u64, params: &WorldParams, realistic: bool) -> Self {
+        // "occlude" in ASCII.
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6f_63_63_6c_75_64_65);
+        let onsets =
+            Exp::new(params.occlusion_rate_per_s).ok().filter(|_| realistic && params.occlusion_rate_per_s > 0.0);
+        let next_onset_s = onsets.map_or(f64::INFINITY, |e| e.sample(&mut rng));
+        Occlusions { onsets, duration_s: params.occlusion_s, current: None, next_onset_s, rng }
+    }
+
+    /// The LED hidden at `now_s`, if any.
+    fn hidden(&mut self, now_s: f64) -> Option<usize> {
+        if self.current.is_some_and(|(_, until)| now_s >= until) {
+            self.current = None;
+        }
+        if let (None, Some(onsets)) = (self.current, self.onsets) {
+            if now_s >= self.next_onset_s {
+                let (lo, hi) = self.duration_s;
+                let until = now_s + self.rng.random_range(lo..=hi.max(lo));
+                self.current = Some((self.rng.random_range(0..4), until));
+                self.next_onset_s = until + onsets.sample(&mut self.rng);
+            }
+        }
+        self.current.map(|(led, _)| led)
+    }
 }
 
 /// A new height-rate noise sample this often (the fusion's output rate; one per physics
@@ -271,6 +319,7 @@ impl World {
             quad,
             sensor,
             climb: ClimbSensor::new(seed, &params, &truth, scenario.world.nominal.imu),
+            occlusions: Occlusions::new(seed, &params, realistic),
             rng,
             wind_mean_w,
             gust_w: Vector3::zeros(),
@@ -582,6 +631,7 @@ impl World {
             // The optical centre sits ahead of the pan/tilt axes.
             let optical_centre = truth.position_m + r.transpose() * self.flight_truth.camera_offset_m;
             let leds = self.pattern_leds();
+            self.sensor.hidden_led = self.occlusions.hidden(now);
             let blobs = self.sensor.render(&r, &optical_centre, &leds, &mut self.rng);
             let latency = self.scenario.camera.latency_ms / 1000.0;
             self.pending.push_back((now + latency, blobs, truth));
@@ -620,6 +670,34 @@ impl World {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_led_is_hidden_now_and_then_for_a_moment_only_in_the_realistic_world() {
+        let params = WorldParams::default();
+        let dt = SENSOR_UPDATE_S;
+        let steps = (2000.0 / dt) as usize;
+        let mut o = Occlusions::new(7, &params, true);
+        let (mut hidden, mut onsets, mut longest, mut run, mut last) = (0, 0, 0usize, 0usize, None);
+        for i in 0..steps {
+            let h = o.hidden(i as f64 * dt);
+            if h.is_some() && h != last {
+                onsets += 1;
+            }
+            run = if h.is_some() { run + 1 } else { 0 };
+            longest = longest.max(run);
+            hidden += usize::from(h.is_some());
+            last = h;
+        }
+        // 2000 s at 0.05 onsets a second, each 0.05–0.4 s long (mean 0.225 s).
+        assert!((70..=130).contains(&onsets), "{onsets} onsets");
+        let share = hidden as f64 / steps as f64;
+        assert!((0.007..=0.016).contains(&share), "hidden {:.2} % of the time", 100.0 * share);
+        assert!(longest as f64 * dt <= params.occlusion_s.1 + dt, "{longest} frames in a row");
+        let mut ideal = Occlusions::new(7, &params, false);
+        let held = WorldParams { occlusion_rate_per_s: 0.0, ..params };
+        let mut nominal = Occlusions::new(7, &held, true);
+        assert!((0..steps).all(|i| ideal.hidden(i as f64 * dt).is_none() && nominal.hidden(i as f64 * dt).is_none()));
+    }
 
     #[test]
     fn the_height_rate_is_exact_in_the_ideal_world_and_biased_per_flight_in_the_realistic_one() {
