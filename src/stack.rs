@@ -212,9 +212,9 @@ impl FlightStack {
         };
         // The deck is under the UAV while it leaves it and while it comes back to it; the
         // tracking position lies beyond the deck's end, over the floor.
-        let over_deck =
+        let deck_below =
             matches!(self.mission.state(), State::Start | State::Departure | State::Approach | State::Landing);
-        let skid_height_m = predicted.filter(|_| over_deck).map(|m| self.cfg.mission.skid_height_m(m.position_m.z));
+        let skid_height_m = predicted.filter(|_| deck_below).map(|m| self.cfg.mission.skid_height_m(m.position_m.z));
         self.motion.set_skid_height(skid_height_m);
         let estimate = self.estimator.estimate_with_noise(&obs, self.noise.factor());
         if !frame.repeated {

@@ -388,23 +388,8 @@ mod tests {
     #[test]
     fn too_far_from_the_pattern_pitches_forward() {
         let mut c = FlightController::new(ControlConfig::default());
-        let inp = ControlInput {
-            now_s: 0.0,
-            motion: Some(state(Vector3::new(1.5, 0.0, 0.2))),
-            yaw_rad: Some(0.0),
-            carrier_turn_rate_rps: 0.0,
-            carrier_turn_accel_rps2: 0.0,
-            climb_mps: None,
-            adapt_hover: true,
-            xy_gain: 1.0,
-            skid_height_over_deck_m: None,
-            flight: Flight::Position {
-                setpoint: Vector3::new(1.2, 0.0, 0.2),
-                velocity: Vector3::zeros(),
-                acceleration: Vector3::zeros(),
-                thrust_scale: 1.0,
-            },
-        };
+        let inp =
+            ControlInput { adapt_hover: true, ..holding(Vector3::new(1.5, 0.0, 0.2), Vector3::new(1.2, 0.0, 0.2)) };
         let out = c.step(&inp);
         // Facing −x: moving towards the pattern is forward → nose down (negative pitch).
         assert!(out.pitch < 0, "{out:?}");
@@ -414,23 +399,8 @@ mod tests {
     #[test]
     fn left_of_the_line_rolls_right_and_below_adds_thrust() {
         let mut c = FlightController::new(ControlConfig::default());
-        let inp = ControlInput {
-            now_s: 0.0,
-            motion: Some(state(Vector3::new(1.2, -0.2, 0.1))),
-            yaw_rad: Some(0.0),
-            carrier_turn_rate_rps: 0.0,
-            carrier_turn_accel_rps2: 0.0,
-            climb_mps: None,
-            adapt_hover: true,
-            xy_gain: 1.0,
-            skid_height_over_deck_m: None,
-            flight: Flight::Position {
-                setpoint: Vector3::new(1.2, 0.0, 0.2),
-                velocity: Vector3::zeros(),
-                acceleration: Vector3::zeros(),
-                thrust_scale: 1.0,
-            },
-        };
+        let inp =
+            ControlInput { adapt_hover: true, ..holding(Vector3::new(1.2, -0.2, 0.1), Vector3::new(1.2, 0.0, 0.2)) };
         let out = c.step(&inp);
         // y = −0.2 is on the UAV's left (R at +y is on its right): roll right.
         assert!(out.roll > 0, "{out:?}");
@@ -441,23 +411,8 @@ mod tests {
     fn the_decks_air_cushion_takes_its_share_off_the_landing_thrust() {
         let thrust_at = |cfg: ControlConfig, skid_height_over_deck_m: Option<f64>| {
             let mut c = FlightController::new(cfg);
-            let inp = ControlInput {
-                now_s: 0.0,
-                motion: Some(state(Vector3::new(0.6, 0.0, 0.02))),
-                yaw_rad: Some(0.0),
-                carrier_turn_rate_rps: 0.0,
-                carrier_turn_accel_rps2: 0.0,
-                climb_mps: None,
-                adapt_hover: false,
-                xy_gain: 1.0,
-                skid_height_over_deck_m,
-                flight: Flight::Position {
-                    setpoint: Vector3::new(0.6, 0.0, 0.02),
-                    velocity: Vector3::zeros(),
-                    acceleration: Vector3::zeros(),
-                    thrust_scale: 1.0,
-                },
-            };
+            let p = Vector3::new(0.6, 0.0, 0.02);
+            let inp = ControlInput { skid_height_over_deck_m, ..holding(p, p) };
             c.step(&inp).thrust as f64
         };
         let cfg = ControlConfig::default();
@@ -474,18 +429,8 @@ mod tests {
     #[test]
     fn holding_level_turns_with_the_carrier() {
         let mut c = FlightController::new(ControlConfig::default());
-        let inp = ControlInput {
-            now_s: 0.0,
-            motion: None,
-            yaw_rad: None,
-            carrier_turn_rate_rps: 10f64.to_radians(),
-            carrier_turn_accel_rps2: 0.0,
-            climb_mps: None,
-            adapt_hover: false,
-            xy_gain: 1.0,
-            skid_height_over_deck_m: None,
-            flight: Flight::Level { thrust_offset: 0.0 },
-        };
+        let inp =
+            ControlInput { carrier_turn_rate_rps: 10f64.to_radians(), ..blind(Flight::Level { thrust_offset: 0.0 }) };
         let out = c.step(&inp);
         assert_eq!((out.pitch, out.roll), (0, 0));
         // 10°/s at 1000/120 stick units per °/s.
@@ -514,6 +459,20 @@ mod tests {
             xy_gain: 1.0,
             skid_height_over_deck_m: None,
             flight,
+        }
+    }
+
+    /// A step holding a still `setpoint`, the UAV at `p` facing the pattern.
+    fn holding(p: Vector3<f64>, setpoint: Vector3<f64>) -> ControlInput {
+        ControlInput {
+            motion: Some(state(p)),
+            yaw_rad: Some(0.0),
+            ..blind(Flight::Position {
+                setpoint,
+                velocity: Vector3::zeros(),
+                acceleration: Vector3::zeros(),
+                thrust_scale: 1.0,
+            })
         }
     }
 
