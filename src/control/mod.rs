@@ -341,10 +341,13 @@ impl FlightController {
             0.0,
         );
         if ff {
-            // The setpoint's own acceleration, and what the turning, moving carrier takes away.
+            // The setpoint's own acceleration, and what the turning, moving carrier takes away:
+            // the frame's accelerations where the UAV is, with the Coriolis term on the
+            // setpoint's velocity. On the estimated velocity its noise (≈ 0.1 m/s) times 2ω
+            // would reach the tilt as 0.17 m/s² of noise at 50 °/s; the UAV's deviation from
+            // the setpoint's velocity is the feedback's to correct.
             a += Vector3::new(sp_accel.x, sp_accel.y, 0.0);
-            a -= m.carrier_accel_mps2
-                + frame_acceleration(turn_rate_rps, turn_accel_rps2, &m.position_m, &m.velocity_mps);
+            a -= m.carrier_accel_mps2 + frame_acceleration(turn_rate_rps, turn_accel_rps2, &m.position_m, &sp_vel);
         }
         // Pattern-frame acceleration → body forward/right → tilt angles.
         let (s, c) = yaw.sin_cos();
@@ -435,6 +438,25 @@ mod tests {
         assert_eq!((out.pitch, out.roll), (0, 0));
         // 10°/s at 1000/120 stick units per °/s.
         assert_eq!(out.yaw, 83, "{out:?}");
+    }
+
+    #[test]
+    fn in_a_turn_the_sideways_command_ignores_the_noise_of_the_radial_velocity() {
+        // Holding T at 50 °/s: the frame's pull is fed forward from the setpoint's
+        // velocity, so a velocity estimate 0.1 m/s off along x (its noise) leaves the roll
+        // alone, while the UAV's own sideways velocity is still damped.
+        let turning = |v: Vector3<f64>| {
+            let mut inp = holding(Vector3::new(1.2, 0.0, 0.2), Vector3::new(1.2, 0.0, 0.2));
+            inp.carrier_turn_rate_rps = -50f64.to_radians();
+            inp.motion = Some(MotionState { velocity_mps: v, ..state(Vector3::new(1.2, 0.0, 0.2)) });
+            FlightController::new(ControlConfig::default()).step(&inp)
+        };
+        let still = turning(Vector3::zeros());
+        assert_eq!(turning(Vector3::new(0.1, 0.0, 0.0)).roll, still.roll);
+        assert_eq!(turning(Vector3::new(-0.1, 0.0, 0.0)).roll, still.roll);
+        assert_ne!(turning(Vector3::new(0.0, 0.1, 0.0)).roll, still.roll);
+        // The centripetal pull is still there: the nose pitches towards the axis.
+        assert!(still.pitch < 0, "{still:?}");
     }
 
     #[test]
