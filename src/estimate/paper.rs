@@ -113,8 +113,10 @@ pub fn yaw(p: &Vector3<f64>, id: &Identified, principal_u_px: f64, rho: f64, pan
 /// Eqs. (13)–(15): distance confidence c_d plus roll confidence c_r, 100 = perfect.
 ///
 /// c_d: the distances implied by the pixel lengths of the pairs L–R, L–T and R–T (their
-/// lengths foreshortened for the viewing azimuth) are compared; c_d = 50 minus their
-/// spread in percent of the smallest, and 0 outside the plausible distance range.
+/// lengths foreshortened along the view direction, azimuth and elevation) are compared;
+/// c_d = 50 minus their spread in percent of the smallest, and 0 outside the plausible
+/// distance range. Foreshortened for the azimuth only, a steep view from above (the
+/// climb off the deck) scored below 50 with a good pose.
 /// c_r: roll read from the L→R line and from the line from the L–R midpoint to T
 /// (nominally perpendicular); Δ_r is their difference in degrees, r their mean.
 pub fn confidence(p: &Vector3<f64>, id: &Identified, rho: f64) -> f64 {
@@ -122,16 +124,14 @@ pub fn confidence(p: &Vector3<f64>, id: &Identified, rho: f64) -> f64 {
     let c_d = if !(PLAUSIBLE_DISTANCE_M.0..=PLAUSIBLE_DISTANCE_M.1).contains(&distance) {
         0.0
     } else {
-        let horiz = (p.x * p.x + p.y * p.y).sqrt().max(1e-9);
-        let (cos_az, sin_az) = (p.x / horiz, p.y / horiz);
         let b = LED_OFFSET_M;
-        let lr_len = 2.0 * b * cos_az.abs();
-        // (0, ±b, b) minus its component along the horizontal view direction.
-        let diag = |sign: f64| (2.0 * b * b - (sign * b * sin_az).powi(2)).sqrt();
+        let view = p / distance;
+        // A pair's length as seen along the view: its part across the view direction.
+        let across = |v: Vector3<f64>| (v.norm_squared() - v.dot(&view).powi(2)).max(0.0).sqrt();
         let implied = [
-            lr_len / ((id.r - id.l).norm() * rho),
-            diag(-1.0) / ((id.t - id.l).norm() * rho),
-            diag(1.0) / ((id.r - id.t).norm() * rho),
+            across(Vector3::new(0.0, 2.0 * b, 0.0)) / ((id.r - id.l).norm() * rho),
+            across(Vector3::new(0.0, b, b)) / ((id.t - id.l).norm() * rho),
+            across(Vector3::new(0.0, -b, b)) / ((id.r - id.t).norm() * rho),
         ];
         let d_s = implied.iter().copied().fold(f64::INFINITY, f64::min);
         let d_l = implied.iter().copied().fold(0.0, f64::max);
@@ -225,6 +225,20 @@ mod tests {
         id.t.x += 40.0; // T far off its place
         let p = position(&image_angles(&id, 7.61e-4)).unwrap_or(c);
         assert!(confidence(&p, &id, 7.61e-4) < 50.0);
+    }
+
+    #[test]
+    fn a_clean_view_from_steeply_above_scores_as_valid() {
+        // The climb off the deck: 0.65 m above the LEDs, 0.7 m in front, 0.3 m aside,
+        // facing and looking down at the pattern.
+        let cam = CameraModel::default();
+        let c = Vector3::new(0.7f64, -0.3, 0.65);
+        let (yaw, tilt) = (c.y.atan2(c.x), c.z.atan2(c.x.hypot(c.y)));
+        let r = camera_from_body(0.0, tilt) * body_from_pattern(yaw, 0.0, 0.0);
+        let px = |l: Led| cam.project(&(r * (l.position_m() - c))).unwrap();
+        let id = Identified { l: px(Led::L), r: px(Led::R), t: px(Led::T), f: px(Led::F) };
+        let rho = 1.0 / cam.focal_px;
+        assert!(confidence(&c, &id, rho) >= 50.0, "{}", confidence(&c, &id, rho));
     }
 
     #[test]
