@@ -268,6 +268,40 @@ fn a_track_picks_the_pose_of_three_blobs_that_fit_more_than_one() {
     assert!(off_track as f64 >= 0.9 * ambiguous as f64, "{off_track} of {ambiguous}");
 }
 
+/// Three blobs whose pose is too uncertain on its own: continuing a fresh track (whose
+/// gate keeps the pose within 10 % of the prediction) it may carry twice the σ.
+#[test]
+fn on_a_track_a_three_spot_pose_may_be_less_certain() {
+    use irland::estimate::EstimateError;
+    use rand::RngExt;
+    let cases = cases(35);
+    let est = Estimator::new(centre_config());
+    let mut rng = ChaCha8Rng::seed_from_u64(36);
+    let (mut uncertain, mut taken, mut beyond) = (0, 0, 0);
+    for c in &cases {
+        let mut slots = c.frame(0.5, &mut rng);
+        slots[rng.random_range(0..4)] = None;
+        let down = c.camera_from_pattern * Vector3::new(0.0, 0.0, -1.0);
+        let (pitch, roll) = down_to_roll_pitch(&down);
+        let obs = Observation { attitude_rad: Some((roll, pitch)), ..Observation::from_slots(slots) };
+        if !matches!(est.estimate(&obs), Err(EstimateError::Uncertain { .. })) {
+            continue;
+        }
+        uncertain += 1;
+        let near = c.centre_m + Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), 0.0) * 0.02;
+        if let Ok(e) = est.estimate(&Observation { predicted_position_m: Some(near), ..obs }) {
+            taken += 1;
+            let d = c.centre_m.norm();
+            assert!(e.position_std_m.norm() <= 0.066 * d + 1e-12, "σ {:?} at {d} m", e.position_std_m);
+            beyond += usize::from((e.position_m - c.centre_m).norm() > 0.1 * d);
+        }
+    }
+    println!("three blobs too uncertain alone: {uncertain}/{CASES}; on a track {taken} taken ({beyond} beyond 10 %)");
+    assert!(uncertain >= 100, "too few uncertain frames to test: {uncertain}");
+    assert!(taken as f64 >= 0.3 * uncertain as f64, "{taken} of {uncertain}");
+    assert!(beyond as f64 <= 0.01 * taken as f64, "{beyond} of {taken}");
+}
+
 /// Roll and pitch that make `camera_down_vector(roll, pitch, 0, 0)` equal `down`.
 fn down_to_roll_pitch(down: &Vector3<f64>) -> (f64, f64) {
     // camera_down_vector = (sr·cp, cr·cp, −sp) in camera axes for zero servo angles.

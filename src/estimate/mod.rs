@@ -179,8 +179,12 @@ const THREE_SPOT_AGREEMENT: f64 = 0.05;
 /// fit inside it, the other LED assignments and mirror poses lie farther off.
 const THREE_SPOT_TRACK_GATE: f64 = 0.1;
 /// A three-spot pose is used only when its 1σ position error is below this share of the
-/// distance (so that 3σ stays within 10 %).
+/// distance (so that 3σ stays within 10 %)…
 const THREE_SPOT_MAX_STD: f64 = 0.033;
+/// …or twice that while it continues a track: the track gate already keeps it within
+/// 10 % of the prediction, and a pose with a wider σ still holds the motion filter to
+/// the pattern while an LED is hidden, where a refused one leaves the UAV blind.
+const THREE_SPOT_MAX_STD_ON_TRACK: f64 = 2.0 * THREE_SPOT_MAX_STD;
 
 /// The estimator: configuration plus nothing else — each frame is independent (the
 /// caller keeps a [`noise::NoiseScale`] and passes its factor in).
@@ -380,7 +384,8 @@ impl Estimator {
             return Err(EstimateError::Ambiguous);
         }
         let std = r.position_variance_m2.map(f64::sqrt);
-        if std.norm() > THREE_SPOT_MAX_STD * d {
+        let max_std = if track.is_some() { THREE_SPOT_MAX_STD_ON_TRACK } else { THREE_SPOT_MAX_STD };
+        if std.norm() > max_std * d {
             return Err(EstimateError::Uncertain { std_m: std.norm() });
         }
         // Confidence needs all four; the missing spot is predicted from the pose.
