@@ -231,8 +231,11 @@ impl FlightStack {
             if !frame.repeated {
                 if self.motion.update(frame.t_sample_s, e.position_m, e.position_std_m, accel) {
                     self.last_valid = Some((frame.t_sample_s, *e));
-                    if let Some(h) = frame.imu_heading_rad {
-                        // Carrier heading = UAV inertial heading − UAV yaw in the pattern frame.
+                    // Carrier heading = UAV inertial heading − UAV yaw in the pattern frame,
+                    // from four-spot poses only: a three-spot pose's yaw leans on the IMU
+                    // prior, and fed to the heading filter it threw the turn rate off by up
+                    // to 1 rad/s while an LED was hidden.
+                    if let Some(h) = frame.imu_heading_rad.filter(|_| e.spots_used == 4) {
                         self.turn_rate.update(frame.t_sample_s, h - e.yaw_rad, self.noise.factor());
                     }
                     if let (Some(m), Some(climb)) = (self.motion.predict_to(frame.t_sample_s, accel), frame.climb_mps) {
@@ -403,6 +406,36 @@ mod tests {
         let out = stack.step(&frame_from(on_pad, t, true), &parked, Some(Command::Takeoff), t);
         assert_eq!(out.refused, None, "take-off accepted");
         assert_eq!(out.state, State::Start);
+    }
+
+    #[test]
+    fn the_carrier_heading_is_taken_from_four_spot_poses_only() {
+        let mut cfg = StackConfig::default();
+        cfg.mission.auto_approach_s = -1.0;
+        let mut stack = FlightStack::new(cfg);
+        let at = cfg.mission.tracking_position();
+        let flying = VehicleInput::ready(true);
+        // The carrier turns at 0.5 rad/s; the UAV turns with it, facing the pattern.
+        let rate = 0.5;
+        let mut t = 0.0;
+        for _ in 0..500 {
+            let frame = FrameInput { imu_heading_rad: Some(rate * t), ..frame_from(at, t, false) };
+            stack.step(&frame, &flying, None, t);
+            t += 0.004;
+        }
+        let steady = stack.turn_rate.rate_rps();
+        assert!((steady - rate).abs() < 0.02, "{steady}");
+        // An LED hidden for 0.2 s, and the IMU heading 10° off meanwhile: the three-spot
+        // poses keep the track, but their headings do not reach the turn rate.
+        for _ in 0..50 {
+            let mut frame =
+                FrameInput { imu_heading_rad: Some(rate * t + 10f64.to_radians()), ..frame_from(at, t, false) };
+            frame.slots[2] = None;
+            let out = stack.step(&frame, &flying, None, t);
+            assert_eq!(out.estimate.map(|e| e.spots_used), Ok(3));
+            t += 0.004;
+        }
+        assert_eq!(stack.turn_rate.rate_rps(), steady);
     }
 
     #[test]

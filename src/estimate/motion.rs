@@ -285,6 +285,10 @@ mod tests {
     }
 }
 
+/// Share of the heading's jump over a gap in the samples that [`TurnRateFilter`] takes
+/// as the rate's error.
+const GAP_RATE_SHARE: f64 = 0.5;
+
 /// Turn rate of the carrier from the UAV's inertial heading (IMU) minus its yaw relative
 /// to the pattern: an α–β–γ filter on the carrier's heading (heading, rate and rate of
 /// the rate), fused at sample times. The third state follows a carrier spinning up (a
@@ -361,6 +365,17 @@ impl TurnRateFilter {
         let a0 = if dt > Self::ACCEL_HOLD_S { 0.0 } else { a0 };
         let predicted = h0 + r0 * dt + 0.5 * a0 * dt * dt;
         let innovation = crate::estimate::geometry::wrap_angle(heading_rad - predicted);
+        if dt > Self::ACCEL_HOLD_S {
+            // After a gap the prediction has drifted by the rate's error times the gap. The
+            // fixed gains, sized for samples 4 ms apart, would take that jump in slowly
+            // and wind it into the rate and its rate: they rang by up to 1 rad/s. A
+            // Kalman filter's gains grow over a gap instead; here the heading is taken as
+            // seen, and half the jump over the gap goes into the rate (the rest may be the
+            // sample's noise or the turn's change within the gap).
+            let rate = (r0 + GAP_RATE_SHARE * innovation / dt).clamp(-Self::MAX_RATE_RPS, Self::MAX_RATE_RPS);
+            self.state = Some((t_s, heading_rad, rate, 0.0));
+            return;
+        }
         let rate = (r0 + a0 * dt + beta / dt * innovation).clamp(-Self::MAX_RATE_RPS, Self::MAX_RATE_RPS);
         let accel = (a0 + 2.0 * gamma / (dt * dt) * innovation).clamp(-Self::MAX_ACCEL_RPS2, Self::MAX_ACCEL_RPS2);
         self.state = Some((t_s, predicted + alpha * innovation, rate, accel));
@@ -437,6 +452,43 @@ mod turn_rate_tests {
             seen.push((t, f.accel_rps2(t)));
         }
         assert!(seen.iter().filter(|(t, _)| *t < 3.5).all(|(_, a)| *a == 0.0), "{seen:?}");
+    }
+
+    #[test]
+    fn after_a_short_gap_the_rate_settles_without_ringing() {
+        // A steady 50 °/s turn, then no heading for 0.25 s (an LED hidden) while the
+        // carrier slows to 10 °/s at 60 °/s² (the rotate scenario's spin-down).
+        let (fast, slow, a) = (50f64.to_radians(), 10f64.to_radians(), 60f64.to_radians());
+        let t_ramp = (fast - slow) / a;
+        let heading = |t: f64| {
+            if t < 2.0 {
+                fast * t
+            } else if t < 2.0 + t_ramp {
+                fast * t - 0.5 * a * (t - 2.0).powi(2)
+            } else {
+                fast * 2.0 + (fast * t_ramp - 0.5 * a * t_ramp * t_ramp) + slow * (t - 2.0 - t_ramp)
+            }
+        };
+        let mut f = TurnRateFilter::default();
+        let mut after = Vec::new();
+        for i in 0..1000 {
+            let t = i as f64 * 0.004;
+            if (2.0..2.25).contains(&t) {
+                continue;
+            }
+            f.update(t, crate::estimate::geometry::wrap_angle(heading(t)), 1.0);
+            if t > 2.25 {
+                after.push((f.rate_rps(), f.accel_rps2(t)));
+            }
+        }
+        // The rate goes from 50 °/s to 10 °/s without swinging past either, and the
+        // angular acceleration fed forward stays near the spin-down's (1.05 rad/s², less
+        // the dead band): taken in at the fixed gains, the gap's jump rang it up to 2.0.
+        let (lo, hi) = after.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), r| (l.min(r.0), h.max(r.0)));
+        assert!(lo > slow - 0.1 && hi < fast + 0.05, "rate within {lo:.2}–{hi:.2} rad/s");
+        let swing = after.iter().map(|r| r.1.abs()).fold(0.0, f64::max);
+        assert!(swing < 1.4, "angular acceleration up to {swing:.2} rad/s²");
+        assert!((f.rate_rps() - slow).abs() < 0.02, "{}", f.rate_rps());
     }
 
     #[test]
