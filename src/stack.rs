@@ -389,6 +389,13 @@ mod tests {
         }
     }
 
+    /// A stack that stays in tracking (no automatic approach), the UAV flying at T.
+    fn in_the_air_at_the_tracking_position() -> (FlightStack, Vector3<f64>, VehicleInput) {
+        let mut cfg = StackConfig::default();
+        cfg.mission.auto_approach_s = -1.0;
+        (FlightStack::new(cfg), cfg.mission.tracking_position(), VehicleInput::ready(true))
+    }
+
     #[test]
     fn a_static_scene_on_the_deck_keeps_the_pattern_in_view() {
         let cfg = StackConfig::default();
@@ -410,11 +417,7 @@ mod tests {
 
     #[test]
     fn the_carrier_heading_is_taken_from_four_spot_poses_only() {
-        let mut cfg = StackConfig::default();
-        cfg.mission.auto_approach_s = -1.0;
-        let mut stack = FlightStack::new(cfg);
-        let at = cfg.mission.tracking_position();
-        let flying = VehicleInput::ready(true);
+        let (mut stack, at, flying) = in_the_air_at_the_tracking_position();
         // The carrier turns at 0.5 rad/s; the UAV turns with it, facing the pattern.
         let rate = 0.5;
         let mut t = 0.0;
@@ -440,11 +443,7 @@ mod tests {
 
     #[test]
     fn in_flight_a_repeating_sensor_goes_stale() {
-        let mut cfg = StackConfig::default();
-        cfg.mission.auto_approach_s = -1.0;
-        let mut stack = FlightStack::new(cfg);
-        let at = cfg.mission.tracking_position();
-        let flying = VehicleInput::ready(true);
+        let (mut stack, at, flying) = in_the_air_at_the_tracking_position();
         // Motors running in the air with the pattern in view: the mission takes over.
         let out = stack.step(&frame_from(at, 0.0, false), &flying, None, 0.0);
         assert_eq!(out.state, State::Tracking);

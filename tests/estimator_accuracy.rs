@@ -223,25 +223,18 @@ fn three_blobs_with_the_imu_prior_are_rejected_or_within_ten_percent() {
 #[test]
 fn a_track_picks_the_pose_of_three_blobs_that_fit_more_than_one() {
     use irland::estimate::EstimateError;
-    use rand::RngExt;
     let cases = cases(33);
     let est = Estimator::new(centre_config());
     let mut rng = ChaCha8Rng::seed_from_u64(34);
     let (mut ambiguous, mut still_ambiguous, mut resolved, mut beyond, mut off_track) = (0, 0, 0, 0, 0);
     for c in &cases {
-        let mut slots = c.frame(0.5, &mut rng);
-        slots[rng.random_range(0..4)] = None;
-        let down = c.camera_from_pattern * Vector3::new(0.0, 0.0, -1.0);
-        let (pitch, roll) = down_to_roll_pitch(&down);
-        let obs = Observation { attitude_rad: Some((roll, pitch)), ..Observation::from_slots(slots) };
+        let obs = one_led_hidden(c, &mut rng);
         if est.estimate(&obs) != Err(EstimateError::Ambiguous) {
             continue;
         }
         ambiguous += 1;
-        // A fresh track: a few centimetres off the truth.
         let d = c.centre_m.norm();
-        let near = c.centre_m + Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), 0.0) * 0.02;
-        let r = est.estimate(&Observation { predicted_position_m: Some(near), ..obs });
+        let r = est.estimate(&Observation { predicted_position_m: Some(fresh_track(c, &mut rng)), ..obs });
         still_ambiguous += usize::from(r == Err(EstimateError::Ambiguous));
         if let Ok(e) = r {
             resolved += 1;
@@ -273,23 +266,17 @@ fn a_track_picks_the_pose_of_three_blobs_that_fit_more_than_one() {
 #[test]
 fn on_a_track_a_three_spot_pose_may_be_less_certain() {
     use irland::estimate::EstimateError;
-    use rand::RngExt;
     let cases = cases(35);
     let est = Estimator::new(centre_config());
     let mut rng = ChaCha8Rng::seed_from_u64(36);
     let (mut uncertain, mut taken, mut beyond) = (0, 0, 0);
     for c in &cases {
-        let mut slots = c.frame(0.5, &mut rng);
-        slots[rng.random_range(0..4)] = None;
-        let down = c.camera_from_pattern * Vector3::new(0.0, 0.0, -1.0);
-        let (pitch, roll) = down_to_roll_pitch(&down);
-        let obs = Observation { attitude_rad: Some((roll, pitch)), ..Observation::from_slots(slots) };
+        let obs = one_led_hidden(c, &mut rng);
         if !matches!(est.estimate(&obs), Err(EstimateError::Uncertain { .. })) {
             continue;
         }
         uncertain += 1;
-        let near = c.centre_m + Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), 0.0) * 0.02;
-        if let Ok(e) = est.estimate(&Observation { predicted_position_m: Some(near), ..obs }) {
+        if let Ok(e) = est.estimate(&Observation { predicted_position_m: Some(fresh_track(c, &mut rng)), ..obs }) {
             taken += 1;
             let d = c.centre_m.norm();
             assert!(e.position_std_m.norm() <= 0.066 * d + 1e-12, "σ {:?} at {d} m", e.position_std_m);
@@ -300,6 +287,22 @@ fn on_a_track_a_three_spot_pose_may_be_less_certain() {
     assert!(uncertain >= 100, "too few uncertain frames to test: {uncertain}");
     assert!(taken as f64 >= 0.3 * uncertain as f64, "{taken} of {uncertain}");
     assert!(beyond as f64 <= 0.01 * taken as f64, "{beyond} of {taken}");
+}
+
+/// A frame of `c` with one LED (drawn at random) hidden, and the exact IMU prior.
+fn one_led_hidden(c: &Case, rng: &mut ChaCha8Rng) -> Observation {
+    use rand::RngExt;
+    let mut slots = c.frame(0.5, rng);
+    slots[rng.random_range(0..4)] = None;
+    let down = c.camera_from_pattern * Vector3::new(0.0, 0.0, -1.0);
+    let (pitch, roll) = down_to_roll_pitch(&down);
+    Observation { attitude_rad: Some((roll, pitch)), ..Observation::from_slots(slots) }
+}
+
+/// A fresh track's prediction: a few centimetres off the truth.
+fn fresh_track(c: &Case, rng: &mut ChaCha8Rng) -> Vector3<f64> {
+    use rand::RngExt;
+    c.centre_m + Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), 0.0) * 0.02
 }
 
 /// Roll and pitch that make `camera_down_vector(roll, pitch, 0, 0)` equal `down`.
