@@ -285,10 +285,6 @@ mod tests {
     }
 }
 
-/// Share of the heading's jump over a gap in the samples that [`TurnRateFilter`] takes
-/// as the rate's error.
-const GAP_RATE_SHARE: f64 = 0.5;
-
 /// Turn rate of the carrier from the UAV's inertial heading (IMU) minus its yaw relative
 /// to the pattern: an α–β–γ filter on the carrier's heading (heading, rate and rate of
 /// the rate), fused at sample times. The third state follows a carrier spinning up (a
@@ -324,6 +320,8 @@ impl TurnRateFilter {
     const ACCEL_SETTLE_S: f64 = 0.5;
     /// After a dropout this long the filter starts again from the next heading.
     const GAP_RESET_S: f64 = 0.5;
+    /// Share of the heading's jump over a shorter gap taken as the rate's error.
+    const GAP_RATE_SHARE: f64 = 0.5;
     /// Samples closer than this to the last one are the same sensor update seen twice:
     /// the rate gain β/dt would turn their noise into a huge rate.
     const MIN_DT_S: f64 = 0.002;
@@ -358,24 +356,25 @@ impl TurnRateFilter {
             self.state = Some((t_s, heading_rad, r0, 0.0));
             return;
         }
-        // A steady-state Kalman filter's α, β, γ scale as s, s², s³ with its bandwidth s.
-        let s = noise_factor.clamp(0.25, 16.0).cbrt().recip();
-        let (alpha, beta, gamma) = (Self::ALPHA * s, Self::BETA * s * s, Self::GAMMA * s.powi(3));
-        // Across a gap the spin-up is not extrapolated.
-        let a0 = if dt > Self::ACCEL_HOLD_S { 0.0 } else { a0 };
-        let predicted = h0 + r0 * dt + 0.5 * a0 * dt * dt;
-        let innovation = crate::estimate::geometry::wrap_angle(heading_rad - predicted);
+        let wrap = crate::estimate::geometry::wrap_angle;
         if dt > Self::ACCEL_HOLD_S {
-            // After a gap the prediction has drifted by the rate's error times the gap. The
-            // fixed gains, sized for samples 4 ms apart, would take that jump in slowly
-            // and wind it into the rate and its rate: they rang by up to 1 rad/s. A
-            // Kalman filter's gains grow over a gap instead; here the heading is taken as
-            // seen, and half the jump over the gap goes into the rate (the rest may be the
-            // sample's noise or the turn's change within the gap).
-            let rate = (r0 + GAP_RATE_SHARE * innovation / dt).clamp(-Self::MAX_RATE_RPS, Self::MAX_RATE_RPS);
+            // After a gap the prediction (the spin-up not extrapolated across it) has
+            // drifted by the rate's error times the gap. The fixed gains, sized for samples
+            // 4 ms apart, would take that jump in slowly and wind it into the rate and its
+            // rate: they rang by up to 1 rad/s. A Kalman filter's gains grow over a gap
+            // instead; here the heading is taken as seen, and half the jump over the gap
+            // goes into the rate (the rest may be the sample's noise or the turn's change
+            // within the gap).
+            let innovation = wrap(heading_rad - (h0 + r0 * dt));
+            let rate = (r0 + Self::GAP_RATE_SHARE * innovation / dt).clamp(-Self::MAX_RATE_RPS, Self::MAX_RATE_RPS);
             self.state = Some((t_s, heading_rad, rate, 0.0));
             return;
         }
+        // A steady-state Kalman filter's α, β, γ scale as s, s², s³ with its bandwidth s.
+        let s = noise_factor.clamp(0.25, 16.0).cbrt().recip();
+        let (alpha, beta, gamma) = (Self::ALPHA * s, Self::BETA * s * s, Self::GAMMA * s.powi(3));
+        let predicted = h0 + r0 * dt + 0.5 * a0 * dt * dt;
+        let innovation = wrap(heading_rad - predicted);
         let rate = (r0 + a0 * dt + beta / dt * innovation).clamp(-Self::MAX_RATE_RPS, Self::MAX_RATE_RPS);
         let accel = (a0 + 2.0 * gamma / (dt * dt) * innovation).clamp(-Self::MAX_ACCEL_RPS2, Self::MAX_ACCEL_RPS2);
         self.state = Some((t_s, predicted + alpha * innovation, rate, accel));
