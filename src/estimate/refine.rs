@@ -73,11 +73,17 @@ impl Cholesky6 {
         x
     }
 
-    /// Diagonal entry `i` of the inverse.
+    /// Diagonal entry `i` of the inverse. A⁻¹ = L⁻ᵀL⁻¹, so it is |L⁻¹eᵢ|²: one forward
+    /// substitution, starting at row `i` (the rows above are zero).
     fn inverse_diagonal(&self, i: usize) -> f64 {
-        let mut e = [0.0; 6];
-        e[i] = 1.0;
-        self.solve(&e)[i]
+        let l = &self.l;
+        let mut y = [0.0; 6];
+        y[i] = 1.0 / l[i][i];
+        for k in i + 1..6 {
+            let dot: f64 = (i..k).map(|j| l[k][j] * y[j]).sum();
+            y[k] = -dot / l[k][k];
+        }
+        y[i..].iter().map(|v| v * v).sum()
     }
 }
 
@@ -219,6 +225,20 @@ pub fn fisher_information(p: &Problem, truth: &PoseCandidate) -> Option<Matrix6<
 mod tests {
     use super::*;
     use crate::estimate::geometry::Led;
+
+    #[test]
+    fn the_inverse_diagonal_matches_a_full_inverse() {
+        // A random symmetric positive-definite matrix: BᵀB + I.
+        let b = Matrix6::from_fn(|i, j| ((i * 7 + j * 3) % 11) as f64 / 5.0 - 1.0);
+        let a = b.transpose() * b + Matrix6::identity();
+        let rows: [[f64; 6]; 6] = std::array::from_fn(|i| std::array::from_fn(|j| a[(i, j)]));
+        let chol = Cholesky6::new(&rows).unwrap();
+        let inverse = a.try_inverse().unwrap();
+        for i in 0..6 {
+            let (got, want) = (chol.inverse_diagonal(i), inverse[(i, i)]);
+            assert!((got - want).abs() < 1e-12 * want.abs(), "{i}: {got} vs {want}");
+        }
+    }
 
     #[test]
     fn converges_from_a_perturbed_start_to_the_exact_pose() {

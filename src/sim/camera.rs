@@ -88,9 +88,8 @@ impl IrSensor {
         let cos_off = (d.dot(&LED_AXIS) / dist).max(0.0);
         let m = self.params.emission_exponent;
         // Irradiance ∝ cosᵐθ / d²; the threshold is set by the cone at the maximum range.
-        let threshold =
-            self.params.cone_half_angle_deg.to_radians().cos().powf(m) * (dist / self.params.max_range_m).powi(2);
-        cos_off.powf(m) >= threshold
+        let cone_cos = self.params.cone_half_angle_deg.to_radians().cos();
+        (cos_off / cone_cos).powf(m) >= (dist / self.params.max_range_m).powi(2)
     }
 
     /// Exact (noise-free) image positions of the LEDs at `leds_m`, `None` where not

@@ -175,6 +175,14 @@ impl LinkModel {
     ) {
         let fresh_due = self.pacer.due_s(link).is_some_and(|t| t <= now_s);
         let send = fresh_due || (tick && self.pacer.keepalive_due(now_s, link));
+        let mask = if tick { link.poll_mask(self.cmd_tick) } else { 0 };
+        if tick {
+            self.cmd_tick += 1;
+        }
+        telemetry.link_ok = now_s - telemetry.last_rx_s <= link.telemetry_timeout_s;
+        if !send && mask == 0 {
+            return;
+        }
         let mut core = devices.autopilot.lock().unwrap_or_else(|e| e.into_inner());
         let mut out = BytesMut::new();
         if send {
@@ -185,13 +193,8 @@ impl LinkModel {
             telemetry.gesture_attempts_failed = self.scheduler.gesture_attempts_failed;
             telemetry.gestures_failed = self.scheduler.gestures_failed;
         }
-        telemetry.link_ok = now_s - telemetry.last_rx_s <= link.telemetry_timeout_s;
-        if tick {
-            let mask = link.poll_mask(self.cmd_tick);
-            if mask != 0 {
-                out.extend_from_slice(&core.receive(&encode_poll(mask), now_s));
-            }
-            self.cmd_tick += 1;
+        if mask != 0 {
+            out.extend_from_slice(&core.receive(&encode_poll(mask), now_s));
         }
         if !out.is_empty() {
             self.rx_queue.push_back((now_s + TELEMETRY_DELAY_S, out));

@@ -17,7 +17,7 @@ use irland_hal::servo::ServoCalibration;
 use nalgebra::{Matrix3, Vector2, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Exp, Normal};
+use rand_distr::{Distribution, Exp, Normal, StandardNormal};
 
 use super::camera::{IrSensor, IrSensorParams};
 use super::carrier::{Carrier, CarrierParams};
@@ -148,6 +148,30 @@ pub struct Devices {
     pub servos: MockServos,
 }
 
+/// A three-axis Ornstein–Uhlenbeck process of unit variance, advanced exactly over
+/// whatever time has passed when it is read: a disturbance that acts only now and then
+/// (the mast's sway at the camera's frames, the downwash near a surface) draws its noise
+/// only then.
+#[derive(Debug, Clone, Copy, Default)]
+struct UnitOu {
+    state: Vector3<f64>,
+    t_s: f64,
+}
+
+impl UnitOu {
+    fn at(&mut self, now_s: f64, tau_s: f64, rng: &mut impl rand::Rng) -> Vector3<f64> {
+        let dt = now_s - self.t_s;
+        if dt > 0.0 {
+            let keep = (-dt / tau_s).exp();
+            let fresh = (1.0 - keep * keep).sqrt();
+            let mut draw = || -> f64 { rng.sample(StandardNormal) };
+            self.state = self.state * keep + Vector3::new(draw(), draw(), draw()) * fresh;
+            self.t_s = now_s;
+        }
+        self.state
+    }
+}
+
 pub struct World {
     pub params: WorldParams,
     pub scenario: Scenario,
@@ -161,10 +185,10 @@ pub struct World {
     rng: ChaCha8Rng,
     wind_mean_w: Vector3<f64>,
     gust_w: Vector3<f64>,
-    /// Correlated disturbances: downwash (unit σ), pattern sway (rad), carrier speed
-    /// wander (relative).
-    downwash: Vector3<f64>,
-    sway_rad: Vector3<f64>,
+    /// Correlated disturbances: downwash and pattern sway (unit σ, drawn when they act),
+    /// carrier speed wander (relative).
+    downwash: UnitOu,
+    sway: UnitOu,
     wander: f64,
 
     /// Where the UAV sits on the deck (pattern frame) and its yaw there, while it sits.
@@ -174,6 +198,8 @@ pub struct World {
     next_render_s: f64,
     /// The truth behind the blobs the camera currently shows.
     pub shown_truth: Truth,
+    /// Whether the camera-stuck fault holds the sensor's output now (set on change only).
+    camera_stuck: bool,
     pub contacts: Vec<Contact>,
     /// Carrier at its fast (tracking) turn rate in the rotate scenario.
     pub carrier_fast: bool,
@@ -323,13 +349,14 @@ impl World {
             rng,
             wind_mean_w,
             gust_w: Vector3::zeros(),
-            downwash: Vector3::zeros(),
-            sway_rad: Vector3::zeros(),
+            downwash: UnitOu::default(),
+            sway: UnitOu::default(),
             wander: 0.0,
             attached: Some((pad, truth.start_yaw_rad)),
             pending: VecDeque::new(),
             next_render_s: 0.0,
             shown_truth: Truth::default(),
+            camera_stuck: false,
             contacts: Vec::new(),
             carrier_fast: false,
             now_s: 0.0,
@@ -371,7 +398,9 @@ impl World {
     pub fn step(&mut self, devices: &Devices) {
         let dt = PHYSICS_DT_S;
         let now = self.now_s + dt;
-        let eff = devices.autopilot.lock().unwrap_or_else(|e| e.into_inner()).effective_sticks(now);
+        // One lock for the step: the sticks in effect now, the vehicle state after it.
+        let mut autopilot = devices.autopilot.lock().unwrap_or_else(|e| e.into_inner());
+        let eff = autopilot.effective_sticks(now);
         let sticks =
             Sticks { pitch: eff.pitch, roll: eff.roll, yaw: eff.yaw, thrust: eff.thrust, motors_on: eff.motors_on };
         self.carrier.speed_factor = self.flight_truth.carrier_speed_factor * (1.0 + self.wander);
@@ -383,7 +412,7 @@ impl World {
             if self.realistic() { self.ground_effect_torque(&rotors) } else { (0.0, 0.0) };
         self.quad.step_actuators(&sticks, dt);
         self.step_air(dt);
-        let downwash = self.downwash_force(dt);
+        let downwash = self.downwash_force(now);
         if let Some((pad_pos, yaw)) = self.attached {
             // Sitting on the deck: carried along (skids hold it level and against yaw)
             // until the thrust lifts the UAV.
@@ -404,18 +433,14 @@ impl World {
             self.check_contact(now);
         }
         self.now_s = now;
-        self.update_autopilot(devices, now);
+        self.update_autopilot(&mut autopilot, now);
+        drop(autopilot);
         self.update_camera(devices, now);
     }
 
     fn step_air(&mut self, dt: f64) {
         let n = Normal::new(0.0, 1.0).expect("unit normal");
         if self.realistic() {
-            let tau = self.params.pattern_sway_tau_s;
-            let k = (2.0 * dt / tau).sqrt() * self.params.pattern_sway_deg.to_radians();
-            for i in 0..3 {
-                self.sway_rad[i] += -self.sway_rad[i] * dt / tau + k * n.sample(&mut self.rng);
-            }
             let tau = 3.0;
             self.wander += -self.wander * dt / tau
                 + (2.0 * dt / tau).sqrt() * self.flight_truth.carrier_wander * n.sample(&mut self.rng);
@@ -465,29 +490,21 @@ impl World {
     /// The UAV's own downwash thrown back by the surface, as a force (N), fading out 3
     /// rotor radii above it: white in the ideal world, correlated with lateral parts in
     /// the realistic one.
-    fn downwash_force(&mut self, dt: f64) -> Vector3<f64> {
+    fn downwash_force(&mut self, now_s: f64) -> Vector3<f64> {
         let (h, _) = self.skid_height();
         let fade = (1.0 - (h + self.params.quad.rotor_height_above_skids_m) / (3.0 * self.params.quad.rotor_radius_m))
             .clamp(0.0, 1.0);
-        let n = Normal::new(0.0, 1.0).expect("unit normal");
+        if fade <= 0.0 {
+            return Vector3::zeros();
+        }
         let thrust = self.quad.thrust_n;
         if !self.realistic() {
-            if fade <= 0.0 {
-                return Vector3::zeros();
-            }
-            return Vector3::new(0.0, 0.0, thrust * self.params.downwash_thrust_noise * fade * n.sample(&mut self.rng));
+            let n: f64 = self.rng.sample(StandardNormal);
+            return Vector3::new(0.0, 0.0, thrust * self.params.downwash_thrust_noise * fade * n);
         }
-        let tau = self.params.downwash_tau_s;
-        let k = (2.0 * dt / tau).sqrt();
-        for i in 0..3 {
-            self.downwash[i] += -self.downwash[i] * dt / tau + k * n.sample(&mut self.rng);
-        }
+        let d = self.downwash.at(now_s, self.params.downwash_tau_s, &mut self.rng);
         let lateral = self.params.downwash_lateral * self.quad.weight_n() * fade;
-        Vector3::new(
-            lateral * self.downwash.x,
-            lateral * self.downwash.y,
-            thrust * self.params.downwash_thrust_noise * fade * self.downwash.z,
-        )
+        Vector3::new(lateral * d.x, lateral * d.y, thrust * self.params.downwash_thrust_noise * fade * d.z)
     }
 
     /// The skid ends (front/back of the right and left skid) in the pattern frame, with
@@ -581,9 +598,8 @@ impl World {
         }
     }
 
-    fn update_autopilot(&mut self, devices: &Devices, now: f64) {
+    fn update_autopilot(&mut self, core: &mut EmulatorCore, now: f64) {
         let n = Normal::new(0.0, self.params.imu_noise_deg.to_radians().max(1e-12)).expect("σ > 0");
-        let mut core = devices.autopilot.lock().unwrap_or_else(|e| e.into_inner());
         let f = &self.scenario.faults;
         if since(f.rc_switch_off_at_s, now) {
             core.serial_switch_on = false;
@@ -617,7 +633,9 @@ impl World {
             return self.flight_truth.leds_m;
         }
         let n = Normal::new(0.0, self.params.carrier_vibration_deg.to_radians().max(1e-12)).expect("σ > 0");
-        let a = self.sway_rad + Vector3::new(n.sample(&mut self.rng), n.sample(&mut self.rng), n.sample(&mut self.rng));
+        let sway = self.sway.at(self.now_s, self.params.pattern_sway_tau_s, &mut self.rng);
+        let a = sway * self.params.pattern_sway_deg.to_radians()
+            + Vector3::new(n.sample(&mut self.rng), n.sample(&mut self.rng), n.sample(&mut self.rng));
         let r = nalgebra::Rotation3::from_euler_angles(a.x, a.y, a.z);
         self.flight_truth.leds_m.map(|p| r * p)
     }
@@ -647,7 +665,11 @@ impl World {
             devices.camera.set_unconfigured_fill(f.camera_brownout_fill);
             devices.camera.power_cycle();
         }
-        devices.camera.set_stuck(within(f.camera_stuck_at_s, f.camera_stuck_s, now));
+        let stuck = within(f.camera_stuck_at_s, f.camera_stuck_s, now);
+        if stuck != self.camera_stuck {
+            self.camera_stuck = stuck;
+            devices.camera.set_stuck(stuck);
+        }
         if within(f.i2c_nack_at_s, f.i2c_nack_s, now) {
             devices.camera.inject_nack(u32::MAX);
         } else if step(f.i2c_nack_at_s + f.i2c_nack_s) {
@@ -670,6 +692,23 @@ impl World {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_disturbance_read_now_and_then_keeps_its_variance_and_correlation() {
+        let tau = 0.1;
+        // Read every millisecond and every τ: unit variance, and e⁻¹ correlation after τ.
+        for every_s in [0.001, tau] {
+            let mut ou = UnitOu::default();
+            let mut rng = ChaCha8Rng::seed_from_u64(3);
+            let reads: Vec<f64> = (1..=40_000).map(|i| ou.at(i as f64 * every_s, tau, &mut rng).x).collect();
+            let lag = (tau / every_s).round() as usize;
+            let var = reads.iter().map(|x| x * x).sum::<f64>() / reads.len() as f64;
+            let cov = reads.windows(lag + 1).map(|w| w[0] * w[lag]).sum::<f64>() / (reads.len() - lag) as f64;
+            assert!((0.85..1.15).contains(&var), "every {every_s} s: variance {var}");
+            let corr = cov / var;
+            assert!((corr - (-1f64).exp()).abs() < 0.06, "every {every_s} s: correlation {corr}");
+        }
+    }
 
     #[test]
     fn an_led_is_hidden_now_and_then_for_a_moment_only_in_the_realistic_world() {
