@@ -129,6 +129,8 @@ pub struct FlightStack {
     pan_tilt: PanTiltController,
     clamp: CommandClamp,
     last_valid: Option<(f64, Estimate)>,
+    /// The last fresh frame's result, which a repeated frame reports again.
+    last_result: Option<Result<Estimate, EstimateError>>,
     last_command: CtrlInput,
     turn_rate: TurnRateFilter,
     /// The autopilot's height rate is used for blind holds only once it agrees with the
@@ -147,6 +149,7 @@ impl FlightStack {
             pan_tilt: PanTiltController::new(cfg.pan_tilt),
             clamp: CommandClamp::new(cfg.safety),
             last_valid: None,
+            last_result: None,
             last_command: CtrlInput::default(),
             turn_rate: TurnRateFilter::default(),
             height_rate: HeightRateCheck::default(),
@@ -216,10 +219,17 @@ impl FlightStack {
             matches!(self.mission.state(), State::Start | State::Departure | State::Approach | State::Landing);
         let skid_height_m = predicted.filter(|_| deck_below).map(|m| self.cfg.mission.skid_height_m(m.position_m.z));
         self.motion.set_skid_height(skid_height_m);
-        let estimate = self.estimator.estimate_with_noise(&obs, self.noise.factor());
-        if !frame.repeated {
-            self.noise.observe_result(&estimate);
-        }
+        // A repeated frame is the same image again: it has no new pose, and its stale spots
+        // with the servo angles of now would give a wrong one.
+        let estimate = match self.last_result.filter(|_| frame.repeated) {
+            Some(last) => last,
+            None => {
+                let fresh = self.estimator.estimate_with_noise(&obs, self.noise.factor());
+                self.noise.observe_result(&fresh);
+                self.last_result = Some(fresh);
+                fresh
+            }
+        };
         let mut accel = self.own_accel(frame.attitude_rad);
         if self.cfg.control.feed_forward {
             if let Some(m) = self.motion.predict_to(frame.t_sample_s, accel) {
@@ -439,6 +449,22 @@ mod tests {
             t += 0.004;
         }
         assert_eq!(stack.turn_rate.rate_rps(), steady);
+    }
+
+    #[test]
+    fn a_repeated_frame_reports_the_pose_of_its_image() {
+        let (mut stack, at, flying) = in_the_air_at_the_tracking_position();
+        let fresh = frame_from(at, 0.0, false);
+        let first = stack.step(&fresh, &flying, None, 0.0).estimate;
+        assert!(first.is_ok(), "{first:?}");
+        // The same bytes again while the camera has panned 3° on: the old spots with the
+        // new angle would turn the UAV's yaw by as much.
+        let moved = FrameInput { t_sample_s: 0.004, pan_rad: fresh.pan_rad + 3f64.to_radians(), ..fresh };
+        let repeat = stack.step(&FrameInput { repeated: true, ..moved }, &flying, None, 0.004).estimate;
+        assert_eq!(repeat, first);
+        let misread = stack.step(&FrameInput { t_sample_s: 0.008, ..moved }, &flying, None, 0.008).estimate;
+        let turn_deg = (misread.unwrap().yaw_rad - first.unwrap().yaw_rad).to_degrees().abs();
+        assert!(turn_deg > 2.0, "{turn_deg}");
     }
 
     #[test]
