@@ -200,6 +200,7 @@ pub struct World {
     pub shown_truth: Truth,
     /// Whether the camera-stuck fault holds the sensor's output now (set on change only).
     camera_stuck: bool,
+    pilot: Option<SafetyPilot>,
     pub contacts: Vec<Contact>,
     /// Carrier at its fast (tracking) turn rate in the rotate scenario.
     pub carrier_fast: bool,
@@ -288,6 +289,26 @@ impl ClimbSensor {
     }
 }
 
+/// The RC safety pilot of `rc_pilot_holds_hover`, holding the height by eye while serial
+/// control is off (an assumption: a pilot's reaction of 0.3 s, a sink or climb stopped
+/// within a second). The stick follows what hovers the vehicle on its battery now.
+#[derive(Debug, Clone, Copy)]
+struct SafetyPilot {
+    stick: f64,
+}
+
+impl SafetyPilot {
+    const REACTION_S: f64 = 0.3;
+    const SINK_STOP_S: f64 = 1.0;
+
+    fn thrust_stick(&mut self, quad: &Quad, dt: f64) -> i16 {
+        let lift = (1.0 - quad.velocity_w.z / (crate::control::GRAVITY_MPS2 * Self::SINK_STOP_S)).clamp(0.7, 1.3);
+        let target = quad.hover_stick() * lift.sqrt();
+        self.stick += (target - self.stick) * (dt / Self::REACTION_S);
+        self.stick.round() as i16
+    }
+}
+
 /// Slower contacts right after lift-off are the skids still resting on the deck.
 const RESTING_SPEED_MPS: f64 = 0.02;
 
@@ -319,8 +340,8 @@ impl World {
             blob_dropout_rate: scenario.camera.blob_dropout_rate,
             ..IrSensorParams::default()
         });
-        // The pilot's stick: what hovers this vehicle on its battery at take-off.
-        let rc_thrust = if scenario.world.rc_pilot_holds_hover { quad.hover_stick().round() as i16 } else { 0 };
+        let pilot = scenario.world.rc_pilot_holds_hover.then(|| SafetyPilot { stick: quad.hover_stick() });
+        let rc_thrust = pilot.map_or(0, |p| p.stick.round() as i16);
         let emulator = EmulatorConfig {
             rc_thrust,
             gesture_firmware: scenario.world.gesture_firmware.into(),
@@ -357,6 +378,7 @@ impl World {
             next_render_s: 0.0,
             shown_truth: Truth::default(),
             camera_stuck: false,
+            pilot,
             contacts: Vec::new(),
             carrier_fast: false,
             now_s: 0.0,
@@ -615,6 +637,9 @@ impl World {
         core.vehicle.battery_v = self.quad.battery_v;
         core.vehicle.height_m = self.quad.position_w.z;
         core.vehicle.climb_mps = self.climb.read(self.quad.velocity_w.z, now);
+        if let Some(pilot) = &mut self.pilot {
+            core.rc_thrust = pilot.thrust_stick(&self.quad, PHYSICS_DT_S);
+        }
         if !core.motors_on() {
             return;
         }

@@ -181,6 +181,8 @@ pub struct EmulatorCore {
     pub vehicle: VehicleState,
     /// The RC's serial switch.
     pub serial_switch_on: bool,
+    /// The RC's thrust stick where the pilot holds it (from `EmulatorConfig::rc_thrust`).
+    pub rc_thrust: i16,
     /// The RC's flight-mode switch.
     pub mode_switch: ModeSwitch,
     /// The RC link is lost: emergency mode, the serial interface disabled.
@@ -209,6 +211,7 @@ impl EmulatorCore {
     /// An emulator with `cfg`; `seed` drives its injected faults.
     pub fn new(cfg: EmulatorConfig, seed: u64) -> Self {
         EmulatorCore {
+            rc_thrust: cfg.rc_thrust,
             cfg,
             decoder: HostDecoder::default(),
             rx: BytesMut::with_capacity(256),
@@ -354,7 +357,7 @@ impl EmulatorCore {
         }
         if mask & poll::RC_DATA != 0 {
             let mut rc = RcData { lock: 1, ..RcData::default() };
-            rc.channels_out = [2047, 2047, self.cfg.rc_thrust.max(0) as u16, 2047, 0, 0, 0, 0];
+            rc.channels_out = [2047, 2047, self.rc_thrust.max(0) as u16, 2047, 0, 0, 0, 0];
             rc.channels_out[4] = if self.serial_switch_on != self.rc_channel_inverted { 4095 } else { 0 };
             rc.channels_out[5] = match self.mode_switch {
                 ModeSwitch::Attitude => 0,
@@ -403,7 +406,7 @@ impl EmulatorCore {
 
     /// The stick values in effect as the firmware received them (the gesture reads these).
     fn sticks_at(&self, now_s: f64) -> EffectiveSticks {
-        let rc = EffectiveSticks { thrust: self.cfg.rc_thrust, motors_on: self.motors_on, ..Default::default() };
+        let rc = EffectiveSticks { thrust: self.rc_thrust, motors_on: self.motors_on, ..Default::default() };
         match self.applied {
             Some(c) if self.serial_active(now_s) => {
                 let pick = |bit: i16, serial: i16, rc: i16| if c.ctrl & bit != 0 { serial } else { rc };
