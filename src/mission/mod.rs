@@ -579,6 +579,10 @@ struct Climb {
 /// A climb that has not risen above the deck after this long was no lift-off: the thrust
 /// search goes on.
 const CLIMB_CONFIRM_S: f64 = 1.0;
+/// A climb that is off the deck but still short of the departure height after this long
+/// is held up by the deck's ground effect alone (a payload or a battery the thrust carries
+/// only there): the UAV lands back. A normal climb takes about a second.
+const CLIMB_OUT_S: f64 = 5.0;
 
 /// Mean and spread of the camera height seen on the deck, so that a lift-off is a rise
 /// above the noise of this camera at this distance, not above one sample. The spread is
@@ -1102,6 +1106,20 @@ impl Mission {
             let lift = Vector3::new(deck.x, deck.y, cfg.tracking_position().z);
             let ramp = self.ramp(seen.unwrap_or(lift), cfg.tracking_position());
             *transition = self.go(Phase::Departure { ramp, reached_since_s: None }, now, "lifted off the deck");
+        } else if now - c.since_s > CLIMB_OUT_S {
+            let z = seen.map_or(deck.z, |p| p.z);
+            let landing = Phase::Landing {
+                setpoint_z_m: z,
+                pause: DescentPause::default(),
+                last_z_m: z,
+                low_since_s: None,
+                cut_started_s: None,
+                thrust_scale: 1.0,
+            };
+            let reason = format!(
+                "no climb out of the deck's ground effect in {CLIMB_OUT_S:.0} s (payload or battery?): landing back"
+            );
+            *transition = self.go(landing, now, reason).map(|t| Transition { alarm: true, ..t });
         }
         flight
     }
@@ -1341,6 +1359,32 @@ mod tests {
         }
         assert!(matches!(flights.last(), Some(Flight::Liftoff { .. })), "{:?}", flights.last());
         assert_eq!(m.state(), State::Start);
+    }
+
+    #[test]
+    fn a_climb_held_in_ground_effect_lands_back() {
+        let c = MissionConfig::default();
+        let pad = c.landing_position();
+        let mut m = Mission::new(c);
+        let mut i = input(0.0, Some(pad), false);
+        i.command = Some(Command::Takeoff);
+        m.step(&i);
+        let mut t = 0.0;
+        while t < 1.0 {
+            t += 0.004;
+            m.step(&input(t, Some(pad), true));
+        }
+        // Lifted 10 cm off the deck, and no higher: short of the departure height.
+        let hovering = pad + Vector3::new(0.0, 0.0, 0.10);
+        let mut back = None;
+        while t < 12.0 && back.is_none() {
+            t += 0.004;
+            back = m.step(&input(t, Some(hovering), true)).transition.filter(|t| t.to == State::Landing);
+        }
+        let back = back.expect("lands back");
+        assert!(back.alarm && back.reason.contains("ground effect"), "{back:?}");
+        assert!(t - 1.0 > CLIMB_OUT_S && t - 1.0 < CLIMB_OUT_S + 1.0, "after {t} s");
+        assert_eq!(m.state(), State::Landing);
     }
 
     #[test]
