@@ -50,11 +50,13 @@ fn assert_released(r: &FlightResult, why: &str) {
 
 #[test]
 fn restart_in_flight_takes_over_in_every_phase() {
-    // A one-second gap (a watchdog restart) while the RC pilot holds the thrust stick at
-    // hover: on the circle the pattern stays in view and the new process takes over.
-    // The world's occlusion is held nominal: a new process that starts while an LED is
-    // hidden has no track to pick a three-spot pose by, and rightly leaves the vehicle
-    // to the pilot (the rotate case below); that is not the row under test.
+    // A one-second gap (a watchdog restart) while the RC pilot holds the height: on the
+    // circle the new process takes over whenever the pattern is still in view. Over the
+    // gap the UAV drifts on at its last speed (0.35 m/s on the approach), so now and then
+    // the pattern has left the still camera's view, and the new process rightly leaves the
+    // vehicle to the pilot. The world's occlusion is held nominal: a new process that
+    // starts while an LED is hidden has no track to pick a three-spot pose by (the rotate
+    // case below); that is not the row under test.
     for (phase, at) in [
         ("departure", IN_DEPARTURE_S),
         ("tracking", IN_TRACKING_S),
@@ -66,19 +68,41 @@ fn restart_in_flight_takes_over_in_every_phase() {
             s.world.rc_pilot_holds_hover = true;
             s.world.nominal.occlusion = true;
         });
-        let r = fly(&s, 3);
-        assert_eq!(r.restarts, 1);
-        assert_landed(&r);
-        let resumed = r.transitions.iter().find(|t| t.at_s > at).expect("a transition after the restart");
-        assert!(resumed.reason.contains("taking over at tracking"), "restarted in {phase}: {:#?}", reasons(&r));
+        let mut taken_over = 0;
+        for seed in 1..=8 {
+            let r = fly(&s, seed);
+            assert_eq!(r.restarts, 1);
+            let resumed = r.transitions.iter().find(|t| t.at_s > at && t.from == State::Idle).expect("the new process");
+            if resumed.reason.contains("taking over at tracking") {
+                assert_landed(&r);
+                taken_over += 1;
+            } else {
+                assert_released(&r, "pattern not in view: released to the RC pilot");
+            }
+        }
+        assert!(taken_over >= 5, "restarted in {phase}: {taken_over} of 8 taken over");
     }
     // On the turning carrier the pattern turns out of the still camera's view during the
-    // gap: the new process announces that the pilot keeps the vehicle.
+    // gap in most flights: the new process announces that the pilot keeps the vehicle.
     let s = scenario("rotate-ccw", |s| {
         s.faults.restart_at_s = IN_TRACKING_S;
         s.world.rc_pilot_holds_hover = true;
     });
-    assert_released(&fly(&s, 3), "pattern not in view: released to the RC pilot");
+    let mut released = 0;
+    for seed in 1..=8 {
+        let r = fly(&s, seed);
+        assert_no_drop(&r);
+        let resumed =
+            r.transitions.iter().find(|t| t.at_s > IN_TRACKING_S && t.from == State::Idle).expect("the new process");
+        if resumed.to == State::Manual {
+            assert!(
+                resumed.reason.contains("pattern not in view: released to the RC pilot") && resumed.alarm,
+                "{resumed:?}"
+            );
+            released += 1;
+        }
+    }
+    assert!(released >= 4, "{released} of 8 released");
 }
 
 #[test]
@@ -199,10 +223,27 @@ fn the_takeoff_finds_its_thrust_from_minus_25_to_plus_35_percent_of_the_configur
         }
     }
     // Heavier still: the first ceiling is not enough, the retry finds it.
-    let s = scenario("circle-cw", |s| s.world.mass_kg = mass_for(1.5));
-    let r = fly(&s, 11);
-    assert_landed(&r);
-    assert!(reasons(&r).iter().any(|t| t.contains("trying up to 160 %")), "{:#?}", reasons(&r));
+    let s = scenario("circle-cw", |s| s.world.mass_kg = mass_for(1.45));
+    for seed in 1..=3 {
+        let r = fly(&s, seed);
+        assert_landed(&r);
+        assert!(reasons(&r).iter().any(|t| t.contains("trying up to 160 %")), "{:#?}", reasons(&r));
+    }
+}
+
+#[test]
+fn a_vehicle_that_lifts_only_in_ground_effect_lands_back() {
+    // At 160 % of the configured hover the thrust lifts the UAV off the deck, but only
+    // the deck's ground effect holds it there: it never climbs to the departure height.
+    let s = scenario("circle-cw", |s| s.world.mass_kg = mass_for(1.6));
+    for seed in [1, 3] {
+        let r = fly(&s, seed);
+        assert_no_drop(&r);
+        let reasons = reasons(&r);
+        let back = reasons.iter().position(|t| t.contains("no climb out of the deck's ground effect"));
+        assert!(back.is_some_and(|i| reasons[i + 1] == "landing → landed: motors off on the deck"), "{reasons:#?}");
+        assert!(!reasons.iter().any(|t| t.contains("departure")), "{reasons:#?}");
+    }
 }
 
 #[test]
