@@ -108,8 +108,10 @@ fn the_control_loop_step_allocates_only_on_state_changes() {
     use irland::control_loop::{CameraInput, ControlLoop, LoopConfig, LoopInput, TelemetryInput};
     use irland::estimate::geometry::{body_from_pattern, camera_from_body};
     use irland::stack::StackConfig;
+    // Motors found running in the air with the pattern in view: the loop takes over at
+    // tracking and holds it.
     let mut cfg = StackConfig::default();
-    cfg.mission.auto_takeoff = true;
+    cfg.mission.auto_approach_s = -1.0;
     let mut control = ControlLoop::new(
         cfg,
         LoopConfig {
@@ -146,7 +148,7 @@ fn the_control_loop_step_allocates_only_on_state_changes() {
                 imu_t_s: t,
                 attitude_rad: Some((0.0, 0.0)),
                 heading_rad: Some(0.0),
-                flying: i > 10,
+                flying: true,
                 serial_switch_on: Some(true),
                 battery_v: Some(12.0),
                 link_ok: true,
@@ -160,7 +162,8 @@ fn the_control_loop_step_allocates_only_on_state_changes() {
         let mut out = None;
         let info = allocation_counter::measure(|| out = Some(control.step(input)));
         let out = out.unwrap();
-        if out.stack.transition.is_none() {
+        // A transition or a notice is a message with its text; nothing else allocates.
+        if out.stack.transition.is_none() && out.stack.notice.is_none() {
             assert_eq!(info.count_total, 0, "step {i} in {} allocated", out.stack.state);
             quiet_steps += 1;
         } else {
@@ -168,6 +171,7 @@ fn the_control_loop_step_allocates_only_on_state_changes() {
         }
     }
     assert!(quiet_steps > 2900);
+    assert_eq!(control.stack().state(), irland::mission::State::Tracking);
     assert!(transition_allocations > 0, "the counter counts: a state change's reason is allocated");
 }
 

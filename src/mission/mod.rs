@@ -574,15 +574,19 @@ struct Climb {
     deck_m: Vector3<f64>,
     ramp: SetpointRamp,
     since_s: f64,
+    /// The highest height seen in the climb, and when it last rose by `CLIMB_PROGRESS_M`.
+    top_m: f64,
+    rose_s: f64,
 }
 
 /// A climb that has not risen above the deck after this long was no lift-off: the thrust
 /// search goes on.
 const CLIMB_CONFIRM_S: f64 = 1.0;
-/// A climb that is off the deck but still short of the departure height after this long
-/// is held up by the deck's ground effect alone (a payload or a battery the thrust carries
-/// only there): the UAV lands back. A normal climb takes about a second.
+/// A climb short of the departure height that has not risen by `CLIMB_PROGRESS_M` for this
+/// long has stalled: held up by the deck's ground effect alone (a payload or a battery the
+/// thrust carries only there), the UAV lands back. A normal climb takes about a second.
 const CLIMB_OUT_S: f64 = 5.0;
+const CLIMB_PROGRESS_M: f64 = 0.02;
 
 /// Mean and spread of the camera height seen on the deck, so that a lift-off is a rise
 /// above the noise of this camera at this distance, not above one sample. The spread is
@@ -678,14 +682,22 @@ impl DeckHeight {
         self.m2 += d * (z_m - self.mean_m);
     }
 
-    fn known(&self) -> Option<f64> {
-        (self.n > 0).then_some(self.mean_m)
-    }
-
     /// Rise above the deck that is a lift-off: the configured height or four standard
     /// deviations of what was seen there; none before enough samples.
     fn liftoff_rise_m(&self, configured_m: f64) -> Option<f64> {
         (self.n >= DECK_SAMPLES).then(|| configured_m.max(4.0 * (self.m2 / (self.n - 1) as f64).sqrt()))
+    }
+}
+
+/// The landing phase with its descent starting at height `z_m`.
+fn landing_from(z_m: f64) -> Phase {
+    Phase::Landing {
+        setpoint_z_m: z_m,
+        pause: DescentPause::default(),
+        last_z_m: z_m,
+        low_since_s: None,
+        cut_started_s: None,
+        thrust_scale: 1.0,
     }
 }
 
@@ -1051,13 +1063,10 @@ impl Mission {
                 let deck = Vector3::new(p.x, p.y, s.deck.mean_m);
                 let lift = Vector3::new(p.x, p.y, deck.z + cfg.takeoff_height_m);
                 let ramp = SetpointRamp::new(p, lift, cfg.ramp_speed_mps, cfg.ramp_accel_mps2);
-                *climb = Some(Climb { deck_m: deck, ramp, since_s: now });
+                *climb = Some(Climb { deck_m: deck, ramp, since_s: now, top_m: p.z, rose_s: now });
                 tracing::info!("lifted off at {:.0} % of the configured hover thrust", s.fraction * 100.0);
             } else {
                 let fraction = s.fraction;
-                // Motors may stop only on the deck: within the configured lift-off height of
-                // it, however noisy the estimate (a noisier one releases to the pilot).
-                let on_deck = seen.zip(s.deck.known()).is_some_and(|(p, d)| p.z - d <= cfg.liftoff_detect_m);
                 if s.fraction >= s.ceiling {
                     let since = *s.at_ceiling_since_s.get_or_insert(now);
                     if now - since >= cfg.takeoff_ceiling_hold_s {
@@ -1073,15 +1082,15 @@ impl Mission {
                             *transition = self.go(phase, now, reason);
                         } else {
                             let reason = format!(
-                                "no lift-off at {:.0} % of the hover thrust (battery or payload?): stopping motors",
+                                "no lift-off at {:.0} % of the hover thrust (battery or payload?): landing back",
                                 s.ceiling * 100.0
                             );
-                            return self.give_up_takeoff(on_deck, now, transition, reason);
+                            return self.give_up_takeoff(seen, now, transition, reason);
                         }
                     }
                 } else if seen.is_none() && now - s.since_s > cfg.start_timeout_s {
                     let reason = "no pattern in view to find the lift-off thrust".to_string();
-                    return self.give_up_takeoff(on_deck, now, transition, reason);
+                    return self.give_up_takeoff(seen, now, transition, reason);
                 }
                 return Flight::Liftoff { thrust_fraction: fraction };
             }
@@ -1089,10 +1098,17 @@ impl Mission {
         let Phase::Start { climb: climbing, search } = &mut self.phase else { unreachable!("climbing") };
         let c = climbing.as_mut().expect("climbing");
         let (deck, flight) = (c.deck_m, follow(&mut c.ramp, now));
+        if let Some(p) = seen.filter(|p| p.z > c.top_m + CLIMB_PROGRESS_M) {
+            (c.top_m, c.rose_s) = (p.z, now);
+        }
+        let stalled = now - c.rose_s > CLIMB_OUT_S;
         if let Some(s) = search.as_mut() {
             let rise = s.deck.liftoff_rise_m(cfg.liftoff_detect_m).unwrap_or(cfg.liftoff_detect_m);
-            if now - c.since_s > CLIMB_CONFIRM_S && seen.is_some_and(|p| p.z - deck.z < rise) {
-                tracing::warn!("no climb {CLIMB_CONFIRM_S} s after the lift-off was seen: searching on");
+            let below = |m: f64| seen.is_some_and(|p| p.z - deck.z < m);
+            // Still within the rise, or still low after the climb-out time (the estimate
+            // on the deck may have settled upwards since): no lift-off after all.
+            if (now - c.since_s > CLIMB_CONFIRM_S && below(rise)) || (stalled && below(2.0 * rise)) {
+                tracing::warn!("no climb {:.1} s after the lift-off was seen: searching on", now - c.since_s);
                 s.above = 0;
                 s.last_s = now;
                 *climbing = None;
@@ -1106,40 +1122,42 @@ impl Mission {
             let lift = Vector3::new(deck.x, deck.y, cfg.tracking_position().z);
             let ramp = self.ramp(seen.unwrap_or(lift), cfg.tracking_position());
             *transition = self.go(Phase::Departure { ramp, reached_since_s: None }, now, "lifted off the deck");
-        } else if now - c.since_s > CLIMB_OUT_S {
-            let z = seen.map_or(deck.z, |p| p.z);
-            let landing = Phase::Landing {
-                setpoint_z_m: z,
-                pause: DescentPause::default(),
-                last_z_m: z,
-                low_since_s: None,
-                cut_started_s: None,
-                thrust_scale: 1.0,
-            };
+        } else if stalled {
+            let landing = landing_from(seen.map_or(deck.z, |p| p.z));
             let reason = format!(
-                "no climb out of the deck's ground effect in {CLIMB_OUT_S:.0} s (payload or battery?): landing back"
+                "no climb out of the deck's ground effect for {CLIMB_OUT_S:.0} s (payload or battery?): landing back"
             );
             *transition = self.go(landing, now, reason).map(|t| Transition { alarm: true, ..t });
         }
         flight
     }
 
-    /// The take-off found no thrust that lifts: motors off where the estimate shows the
-    /// vehicle still on the deck, else (the deck not seen) the RC pilot takes it.
+    /// The take-off found no thrust that lifts: with the pattern in view, down through the
+    /// landing (the UAV may hover just off the deck in its ground effect, which the
+    /// estimate cannot tell from sitting on it: the landing's staged thrust cut settles it
+    /// before the motors stop); without it, the RC pilot takes the vehicle.
     fn give_up_takeoff(
         &mut self,
-        on_deck: bool,
+        seen: Option<Vector3<f64>>,
         now_s: f64,
         transition: &mut Option<Transition>,
         reason: String,
     ) -> Flight {
-        if on_deck {
-            self.stopping = true;
-            *transition = self.go(Phase::Idle, now_s, reason);
-            Flight::StopMotors
-        } else {
-            *transition = self.release(now_s, format!("{reason}; deck not seen: released to the RC pilot"));
-            Flight::Release
+        match seen {
+            Some(p) => {
+                *transition = self.go(landing_from(p.z), now_s, reason).map(|t| Transition { alarm: true, ..t });
+                let pad = self.cfg.landing_position();
+                Flight::Position {
+                    setpoint: Vector3::new(pad.x, pad.y, p.z),
+                    velocity: Vector3::zeros(),
+                    acceleration: Vector3::zeros(),
+                    thrust_scale: 1.0,
+                }
+            }
+            None => {
+                *transition = self.release(now_s, format!("{reason}; deck not seen: released to the RC pilot"));
+                Flight::Release
+            }
         }
     }
 
@@ -1176,15 +1194,7 @@ impl Mission {
         if ramp.reached()
             && settled(reached_since_s, inp.position_m, w, cfg.reached_tolerance_m, cfg.approach_settle_s, now)
         {
-            let landing = Phase::Landing {
-                setpoint_z_m: w.z,
-                pause: DescentPause::default(),
-                last_z_m: w.z,
-                low_since_s: None,
-                cut_started_s: None,
-                thrust_scale: 1.0,
-            };
-            *transition = self.go(landing, now, "waypoint W reached");
+            *transition = self.go(landing_from(w.z), now, "waypoint W reached");
         }
         flight
     }
@@ -1433,13 +1443,20 @@ mod tests {
             }
             assert!(t < 30.0);
         };
-        assert_eq!((last.flight, last.state), (Flight::StopMotors, State::Idle));
+        assert_eq!(last.state, State::Landing, "down through the landing's staged thrust cut");
+        assert!(last.transition.is_some_and(|t| t.alarm), "announced");
         assert_eq!(top, 1.6);
         assert!(reasons[0].contains("trying up to 160 %"), "{reasons:?}");
         assert!(reasons[1].contains("no lift-off at 160 %"), "{reasons:?}");
-        // The motor stop gesture keeps going until the motors are off.
-        assert_eq!(m.step(&input(t + 0.1, Some(pad), true)).flight, Flight::StopMotors);
-        assert_eq!(m.step(&input(t + 0.2, Some(pad), false)).flight, Flight::Off);
+        // Seen on the deck, the landing stops the motors there; the gesture keeps going
+        // until they are off.
+        let stop = (1..1000)
+            .map(|k| t + 0.004 * k as f64)
+            .find(|&at| m.step(&input(at, Some(pad), true)).flight == Flight::StopMotors);
+        let stop = stop.expect("motors stopped on the deck");
+        assert_eq!(m.step(&input(stop + 0.1, Some(pad), true)).flight, Flight::StopMotors);
+        assert_eq!(m.step(&input(stop + 0.2, Some(pad), false)).flight, Flight::Off);
+        assert_eq!(m.state(), State::Landed);
     }
 
     #[test]

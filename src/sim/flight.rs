@@ -428,6 +428,9 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
                 if !world.on_deck() {
                     fail(&mut result, out.state, "motors off away from the deck".into());
                 }
+                if !result.transitions.iter().any(|t| t.to == State::Tracking) {
+                    fail(&mut result, out.state, "landed back from the take-off".into());
+                }
                 result.success = result.failure.is_none() && result.touchdown.is_some();
                 break;
             }
