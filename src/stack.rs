@@ -294,8 +294,11 @@ impl FlightStack {
         }
         let yaw = self.last_valid.map(|(_, e)| e.yaw_rad);
         let skid = position.map(|p| self.cfg.mission.skid_height_m(p.z));
+        // In the take-off, once the lift-off was seen (position control): a climb that the
+        // deck's ground effect holds a few centimetres up needs the hover estimate to grow.
+        let climbing = out.state == State::Start && matches!(out.flight, Flight::Position { .. });
         let adapt = matches!(out.state, State::Departure | State::Tracking | State::Approach)
-            || (out.state == State::Start && skid.is_some_and(|h| h > 0.05));
+            || (climbing && skid.is_some_and(|h| h > 0.01));
         let (turn_rate, turn_accel) = if self.cfg.control.feed_forward {
             (self.turn_rate.rate_rps(), self.turn_rate.accel_rps2(now_s))
         } else {
@@ -449,6 +452,34 @@ mod tests {
             t += 0.004;
         }
         assert_eq!(stack.turn_rate.rate_rps(), steady);
+    }
+
+    #[test]
+    fn a_climb_held_just_off_the_deck_raises_the_hover_thrust() {
+        let mut cfg = StackConfig::default();
+        cfg.mission.auto_takeoff = true;
+        let mut stack = FlightStack::new(cfg);
+        let pad = cfg.mission.landing_position();
+        let (parked, flying) = (VehicleInput::ready(false), VehicleInput::ready(true));
+        stack.step(&frame_from(pad, 0.0, false), &parked, None, 0.0);
+        let mut t = 0.0;
+        while t < 1.0 {
+            t += 0.004;
+            stack.step(&frame_from(pad, t, false), &flying, None, t);
+        }
+        // Seen 3 cm up: a lift-off, then the climb; the UAV stays there (ground effect).
+        let up = pad + Vector3::new(0.0, 0.0, 0.03);
+        let mut at_liftoff = None;
+        while t < 3.5 {
+            t += 0.004;
+            let out = stack.step(&frame_from(up, t, false), &flying, None, t);
+            if out.setpoint.is_some() {
+                at_liftoff.get_or_insert(stack.hover_thrust());
+            }
+        }
+        assert_eq!(stack.state(), State::Start, "still climbing");
+        let (before, after) = (at_liftoff.expect("lift-off seen"), stack.hover_thrust());
+        assert!(after > before + 20.0, "hover thrust {before:.0} → {after:.0}");
     }
 
     #[test]
