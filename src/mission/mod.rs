@@ -1338,14 +1338,20 @@ mod tests {
         assert_eq!(out.flight, Flight::Liftoff { thrust_fraction: 0.65 }, "the thrust search starts low");
     }
 
-    #[test]
-    fn a_drifting_deck_estimate_is_no_liftoff_and_a_climb_that_never_rises_searches_on() {
+    /// A mission with the default configuration, the take-off just commanded on the pad.
+    fn takeoff_commanded_on_the_pad() -> (Mission, Vector3<f64>) {
         let c = MissionConfig::default();
         let pad = c.landing_position();
         let mut m = Mission::new(c);
         let mut i = input(0.0, Some(pad), false);
         i.command = Some(Command::Takeoff);
         m.step(&i);
+        (m, pad)
+    }
+
+    #[test]
+    fn a_drifting_deck_estimate_is_no_liftoff_and_a_climb_that_never_rises_searches_on() {
+        let (mut m, pad) = takeoff_commanded_on_the_pad();
         // The estimate on the deck settles 3 cm upwards over 1.5 s (its noise scale adapting).
         let mut t = 0.0;
         while t < 1.5 {
@@ -1373,12 +1379,7 @@ mod tests {
 
     #[test]
     fn a_climb_held_in_ground_effect_lands_back() {
-        let c = MissionConfig::default();
-        let pad = c.landing_position();
-        let mut m = Mission::new(c);
-        let mut i = input(0.0, Some(pad), false);
-        i.command = Some(Command::Takeoff);
-        m.step(&i);
+        let (mut m, pad) = takeoff_commanded_on_the_pad();
         let mut t = 0.0;
         while t < 1.0 {
             t += 0.004;
