@@ -162,8 +162,7 @@ fn the_control_loop_step_allocates_only_on_state_changes() {
         let mut out = None;
         let info = allocation_counter::measure(|| out = Some(control.step(input)));
         let out = out.unwrap();
-        // A transition or a notice is a message with its text; nothing else allocates.
-        if out.stack.transition.is_none() && out.stack.notice.is_none() {
+        if out.stack.transition.is_none() {
             assert_eq!(info.count_total, 0, "step {i} in {} allocated", out.stack.state);
             quiet_steps += 1;
         } else {
