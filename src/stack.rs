@@ -8,11 +8,14 @@ use irland_hal::camera::Blob;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use crate::control::pan_tilt::{PanTiltConfig, PanTiltController};
+use crate::control::pan_tilt::{aim_at_pattern, PanTiltConfig, PanTiltController};
 use crate::control::safety::{CommandClamp, SafetyConfig};
 use crate::control::{ControlConfig, ControlInput, FlightController};
+use crate::estimate::geometry::wrap_angle;
 use crate::estimate::height_rate::HeightRateCheck;
-use crate::estimate::motion::{frame_acceleration, MotionFilter, MotionFilterConfig, MotionState, TurnRateFilter};
+use crate::estimate::motion::{
+    frame_acceleration, DeadReckoning, MotionFilter, MotionFilterConfig, MotionState, TurnRateFilter,
+};
 use crate::estimate::noise::NoiseScale;
 use crate::estimate::{Estimate, EstimateError, Estimator, EstimatorConfig, Observation};
 use crate::invalid::InvalidValue;
@@ -132,6 +135,10 @@ pub struct FlightStack {
     /// The last fresh frame's result, which a repeated frame reports again.
     last_result: Option<Result<Estimate, EstimateError>>,
     last_command: CtrlInput,
+    /// The last command searched the lift-off thrust: the deck holds the vehicle up.
+    on_deck: bool,
+    /// The motion carried on since the last spot was seen, to aim the camera by.
+    blind_track: Option<DeadReckoning>,
     turn_rate: TurnRateFilter,
     /// The autopilot's height rate is used for blind holds only once it agrees with the
     /// camera's.
@@ -151,6 +158,8 @@ impl FlightStack {
             last_valid: None,
             last_result: None,
             last_command: CtrlInput::default(),
+            on_deck: false,
+            blind_track: None,
             turn_rate: TurnRateFilter::default(),
             height_rate: HeightRateCheck::default(),
             cfg,
@@ -185,15 +194,57 @@ impl FlightStack {
 
     /// The UAV's own acceleration in the pattern frame: horizontal from the IMU attitude,
     /// vertical from the last thrust command against the hover-thrust estimate (thrust
-    /// grows with the square of the command).
+    /// grows with the square of the command). While the lift-off thrust is searched, the
+    /// deck carries what the thrust does not: predicting the vehicle falling through it
+    /// dragged the filtered height down and, as the thrust rose, back up, a rise of
+    /// centimetres that was taken for the lift-off.
     fn own_accel(&self, attitude: Option<(f64, f64)>) -> Vector3<f64> {
         let (Some((roll, pitch)), Some((_, e))) = (attitude, self.last_valid) else { return Vector3::zeros() };
         let mut a = FlightController::own_acceleration(roll, pitch, e.yaw_rad);
         if self.mission.state().airborne() && self.last_command.thrust > 0 {
             let ratio = self.last_command.thrust as f64 / self.controller.hover_thrust();
             a.z = crate::control::GRAVITY_MPS2 * ((ratio * ratio) * roll.cos() * pitch.cos() - 1.0);
+            if self.on_deck {
+                a.z = a.z.max(0.0);
+            }
         }
         a
+    }
+
+    /// Where the pattern should appear in the image (as `centroid_offset` gives it) while
+    /// no spot is seen in flight. A pattern lost in a turn or a camera stall has moved by
+    /// the time frames come again; the servos holding their last angles then look where
+    /// it was, and a UAV drifting on level never finds it. So the motion is carried on
+    /// from the last filtered state (`DeadReckoning`), the UAV's yaw relative to the
+    /// carrier from the IMU heading against the carrier's heading carried on at its turn
+    /// rate, and the camera turned towards the pattern's origin.
+    fn blind_aim_offset(&mut self, frame: &FrameInput, state: State, now_s: f64) -> Option<(f64, f64)> {
+        if !state.airborne() || state == State::Start {
+            self.blind_track = None;
+            return None;
+        }
+        let (roll, pitch) = frame.attitude_rad.unwrap_or((0.0, 0.0));
+        let yaw = match (frame.imu_heading_rad, self.turn_rate.heading_at(now_s)) {
+            (Some(uav), Some(carrier)) => wrap_angle(uav - carrier),
+            _ => self.last_valid?.1.yaw_rad,
+        };
+        // Horizontally only: the height is what a blind hold keeps (on the autopilot's
+        // height rate), and a thrust-based vertical guess would walk the tilt away.
+        let accel = FlightController::own_acceleration(roll, pitch, yaw);
+        let track = match self.blind_track.as_mut() {
+            Some(track) => {
+                let w = self.turn_rate.rate_rps();
+                track.advance(now_s, accel + frame_acceleration(w, 0.0, &track.position_m, &track.velocity_mps));
+                track
+            }
+            None => {
+                let mut state = self.motion.predict_to(now_s, accel)?;
+                state.velocity_mps.z = 0.0;
+                self.blind_track.insert(DeadReckoning::start(now_s, &state))
+            }
+        };
+        let (pan, tilt) = aim_at_pattern(&track.position_m, yaw, roll, pitch);
+        Some((frame.pan_rad - pan, tilt - frame.tilt_rad))
     }
 
     /// One step at `now_s` for a new camera frame.
@@ -335,8 +386,16 @@ impl FlightStack {
         if let AutopilotRequest::Sticks(c) = request {
             self.last_command = c;
         }
-        // Pan/tilt: centre the spots' centroid.
+        self.on_deck = matches!(out.flight, Flight::Liftoff { .. });
+        // Pan/tilt: centre the spots' centroid, or look where the pattern should be.
         let offset = centroid_offset(&frame.slots, &self.cfg.estimator.camera);
+        let offset = match offset {
+            Some(o) => {
+                self.blind_track = None;
+                Some(o)
+            }
+            None => self.blind_aim_offset(frame, out.state, now_s),
+        };
         let pan_tilt_rad = self.pan_tilt.step(offset, (frame.pan_rad, frame.tilt_rad), now_s);
         let setpoint = match out.flight {
             Flight::Position { setpoint, .. } => Some(setpoint),
@@ -480,6 +539,61 @@ mod tests {
         assert_eq!(stack.state(), State::Start, "still climbing");
         let (before, after) = (at_liftoff.expect("lift-off seen"), stack.hover_thrust());
         assert!(after > before + 20.0, "hover thrust {before:.0} → {after:.0}");
+    }
+
+    #[test]
+    fn the_thrust_search_on_the_deck_does_not_move_the_filtered_height() {
+        let mut cfg = StackConfig::default();
+        cfg.mission.auto_takeoff = true;
+        let mut stack = FlightStack::new(cfg);
+        let pad = cfg.mission.landing_position();
+        let (parked, flying) = (VehicleInput::ready(false), VehicleInput::ready(true));
+        stack.step(&frame_from(pad, 0.0, false), &parked, None, 0.0);
+        // The vehicle sits on the deck while the thrust rises from 65 % of the hover: a
+        // filter that believed the thrust would have it sink, then rise as the thrust grew.
+        let (mut t, mut worst_m, mut searched) = (0.0, 0.0f64, 0);
+        while t < 1.5 {
+            t += 0.004;
+            let out = stack.step(&frame_from(pad, t, false), &flying, None, t);
+            searched += usize::from(matches!(out.request, AutopilotRequest::Sticks(c) if c.thrust > 0));
+            if let Some(m) = out.motion {
+                worst_m = worst_m.max((m.position_m.z - pad.z).abs());
+            }
+            assert!(out.setpoint.is_none(), "at {t:.2} s: a lift-off seen on the deck");
+        }
+        assert!(searched > 100, "the thrust search ran ({searched} steps)");
+        assert!(worst_m < 0.005, "filtered height {:.1} cm off the deck", worst_m * 100.0);
+    }
+
+    #[test]
+    fn a_pattern_lost_in_flight_is_looked_for_where_the_motion_took_it() {
+        let (mut stack, at, flying) = in_the_air_at_the_tracking_position();
+        // Tracking, the UAV drifting sideways at 0.5 m/s relative to the pattern.
+        let v = Vector3::new(0.0, 0.5, 0.0);
+        let start = at - v * 0.5;
+        let mut t = 0.0;
+        for i in 0..125 {
+            t = i as f64 * 0.004;
+            stack.step(&frame_from(start + v * t, t, false), &flying, None, t);
+        }
+        assert!(stack.state().airborne());
+        let lost_at = start + v * t;
+        // Then nothing for a second, level: the drift goes on, and so does the camera.
+        let mut pan_rad = 0.0;
+        for i in 1..=250 {
+            let t = t + i as f64 * 0.004;
+            let blind = FrameInput { slots: [None; 4], pan_rad, ..frame_from(start + v * t, t, false) };
+            pan_rad = stack.step(&blind, &flying, None, t).pan_tilt_rad.0;
+        }
+        let (want, _) = aim_at_pattern(&(lost_at + v), 0.0, 0.0, 0.0);
+        let (held, _) = aim_at_pattern(&lost_at, 0.0, 0.0, 0.0);
+        assert!((want - held).abs() > 0.3, "the drift moves the pattern off the view");
+        assert!(
+            (pan_rad - want).abs() < 0.1,
+            "pan {:.1}° where the pattern is at {:.1}°",
+            pan_rad.to_degrees(),
+            want.to_degrees()
+        );
     }
 
     #[test]

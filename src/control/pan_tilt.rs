@@ -1,6 +1,9 @@
 //! Pan/tilt loop: keeps the pattern centred in the image.
 
+use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
+
+use crate::estimate::geometry::body_from_pattern;
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -78,9 +81,35 @@ impl PanTiltController {
     }
 }
 
+/// Servo angles (pan, tilt) that put the pattern's origin on the optical axis, seen from
+/// a UAV at `position_m` (pattern frame) with yaw, roll and pitch as the estimator takes
+/// them; the camera's offset from the servo axes (centimetres) is left out.
+pub fn aim_at_pattern(position_m: &Vector3<f64>, yaw_rad: f64, roll_rad: f64, pitch_rad: f64) -> (f64, f64) {
+    let to_pattern = body_from_pattern(yaw_rad, roll_rad, pitch_rad) * -position_m;
+    // Body FRD: pan turns the camera left, tilt down (see `camera_from_body`).
+    let pan = -to_pattern.y.atan2(to_pattern.x);
+    let tilt = to_pattern.z.atan2(to_pattern.x.hypot(to_pattern.y));
+    (pan, tilt)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::estimate::geometry::camera_from_body;
+
+    #[test]
+    fn an_aim_puts_the_pattern_on_the_optical_axis() {
+        for (p, yaw, roll, pitch) in [
+            (Vector3::new(1.2, 0.0, 0.3), 0.0, 0.0, 0.0),
+            (Vector3::new(1.5, -1.1, 0.2), 0.3, 0.05, -0.04),
+            (Vector3::new(-0.4, 2.0, 1.0), -2.0, 0.0, 0.1),
+        ] {
+            let (pan, tilt) = aim_at_pattern(&p, yaw, roll, pitch);
+            let in_camera = camera_from_body(pan, tilt) * body_from_pattern(yaw, roll, pitch) * -p;
+            let off_axis = in_camera.x.hypot(in_camera.y).atan2(in_camera.z);
+            assert!(off_axis < 1e-9, "{p:?} yaw {yaw}: {off_axis} rad off the axis");
+        }
+    }
 
     #[test]
     fn turns_towards_the_pattern_and_respects_limits() {

@@ -380,6 +380,11 @@ impl TurnRateFilter {
         self.state = Some((t_s, predicted + alpha * innovation, rate, accel));
     }
 
+    /// The carrier's heading at `t_s`, carried on at the estimated rate.
+    pub fn heading_at(&self, t_s: f64) -> Option<f64> {
+        self.state.map(|(t, h, r, _)| h + r * (t_s - t))
+    }
+
     /// Estimated turn rate, rad/s (counter-clockwise positive).
     pub fn rate_rps(&self) -> f64 {
         self.state.map_or(0.0, |s| s.2)
@@ -521,6 +526,57 @@ mod turn_rate_tests {
         // A noisy heading 0.1 ms after the last sample (the same sensor update twice).
         f.update(199.0 * 0.005 + 1e-4, 0.05, 1.0);
         assert!(f.rate_rps().abs() < 0.01, "{}", f.rate_rps());
+    }
+}
+
+/// The UAV's motion relative to the pattern carried on without it: from the last
+/// filtered state, integrated on the accelerations the stack believes in (its own from the
+/// IMU attitude, the turning frame's). Only where to look for the pattern is taken from it;
+/// it is not fed back into the filter or the control.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DeadReckoning {
+    t_s: f64,
+    pub position_m: Vector3<f64>,
+    pub velocity_mps: Vector3<f64>,
+}
+
+impl DeadReckoning {
+    pub fn start(t_s: f64, state: &MotionState) -> Self {
+        DeadReckoning { t_s, position_m: state.position_m, velocity_mps: state.velocity_mps }
+    }
+
+    /// Advances to `t_s` under `accel_mps2` (pattern frame), one semi-implicit Euler step.
+    pub fn advance(&mut self, t_s: f64, accel_mps2: Vector3<f64>) {
+        let dt = (t_s - self.t_s).clamp(0.0, 0.1);
+        self.t_s = t_s;
+        self.velocity_mps += accel_mps2 * dt;
+        self.position_m += self.velocity_mps * dt;
+    }
+}
+
+#[cfg(test)]
+mod dead_reckoning_tests {
+    use super::*;
+
+    #[test]
+    fn carries_the_motion_on_under_an_acceleration() {
+        let state = MotionState {
+            position_m: Vector3::new(1.2, 0.0, 0.3),
+            velocity_mps: Vector3::new(0.0, 0.4, 0.0),
+            carrier_accel_mps2: Vector3::zeros(),
+            position_std_m: Vector3::repeat(0.01),
+        };
+        let mut d = DeadReckoning::start(0.0, &state);
+        for i in 1..=250 {
+            d.advance(i as f64 * 0.004, Vector3::new(0.2, 0.0, 0.0));
+        }
+        // One second: 0.4 m along y, ½·0.2·1² along x.
+        let want = Vector3::new(1.3, 0.4, 0.3);
+        assert!((d.position_m - want).norm() < 0.002, "{:?}", d.position_m);
+        assert!((d.velocity_mps - Vector3::new(0.2, 0.4, 0.0)).norm() < 1e-9);
+        // A gap is taken as at most 0.1 s: a stale start cannot fling the track away.
+        d.advance(100.0, Vector3::new(10.0, 0.0, 0.0));
+        assert!((d.velocity_mps.x - 1.2).abs() < 1e-9, "{:?}", d.velocity_mps);
     }
 }
 
