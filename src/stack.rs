@@ -388,14 +388,16 @@ impl FlightStack {
         }
         self.on_deck = matches!(out.flight, Flight::Liftoff { .. });
         // Pan/tilt: centre the spots' centroid, or look where the pattern should be.
-        let offset = centroid_offset(&frame.slots, &self.cfg.estimator.camera);
-        let offset = match offset {
-            Some(o) => {
-                self.blind_track = None;
-                Some(o)
-            }
-            None => self.blind_aim_offset(frame, out.state, now_s),
+        // The track runs from the last fresh pose until the next: spots seen without a
+        // pose (one LED, a pose the filter does not take yet) do not restart it from a
+        // stale filter state.
+        let aim = if fresh.is_some() {
+            self.blind_track = None;
+            None
+        } else {
+            self.blind_aim_offset(frame, out.state, now_s)
         };
+        let offset = centroid_offset(&frame.slots, &self.cfg.estimator.camera).or(aim);
         let pan_tilt_rad = self.pan_tilt.step(offset, (frame.pan_rad, frame.tilt_rad), now_s);
         let setpoint = match out.flight {
             Flight::Position { setpoint, .. } => Some(setpoint),
