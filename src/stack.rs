@@ -515,14 +515,20 @@ mod tests {
         assert_eq!(stack.turn_rate.rate_rps(), steady);
     }
 
-    #[test]
-    fn a_climb_held_just_off_the_deck_raises_the_hover_thrust() {
+    /// A stack that takes off by itself, seen once parked on the pad; the vehicle ready
+    /// with its motors running.
+    fn parked_on_the_pad_to_take_off() -> (FlightStack, Vector3<f64>, VehicleInput) {
         let mut cfg = StackConfig::default();
         cfg.mission.auto_takeoff = true;
         let mut stack = FlightStack::new(cfg);
         let pad = cfg.mission.landing_position();
-        let (parked, flying) = (VehicleInput::ready(false), VehicleInput::ready(true));
-        stack.step(&frame_from(pad, 0.0, false), &parked, None, 0.0);
+        stack.step(&frame_from(pad, 0.0, false), &VehicleInput::ready(false), None, 0.0);
+        (stack, pad, VehicleInput::ready(true))
+    }
+
+    #[test]
+    fn a_climb_held_just_off_the_deck_raises_the_hover_thrust() {
+        let (mut stack, pad, flying) = parked_on_the_pad_to_take_off();
         let mut t = 0.0;
         while t < 1.0 {
             t += 0.004;
@@ -545,12 +551,7 @@ mod tests {
 
     #[test]
     fn the_thrust_search_on_the_deck_does_not_move_the_filtered_height() {
-        let mut cfg = StackConfig::default();
-        cfg.mission.auto_takeoff = true;
-        let mut stack = FlightStack::new(cfg);
-        let pad = cfg.mission.landing_position();
-        let (parked, flying) = (VehicleInput::ready(false), VehicleInput::ready(true));
-        stack.step(&frame_from(pad, 0.0, false), &parked, None, 0.0);
+        let (mut stack, pad, flying) = parked_on_the_pad_to_take_off();
         // The vehicle sits on the deck while the thrust rises from 65 % of the hover: a
         // filter that believed the thrust would have it sink, then rise as the thrust grew.
         let (mut t, mut worst_m, mut searched) = (0.0, 0.0f64, 0);
