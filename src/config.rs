@@ -366,12 +366,13 @@ fn set_dotted(table: &mut toml::Table, dotted: &str, value: toml::Value) -> Resu
 impl Config {
     /// The paper's method as the paper flew it, for comparison runs (`irland sim
     /// --estimator paper`): its closed-form estimator, its pure-feedback PIDs, and a
-    /// landing that descends without pausing.
+    /// landing that descends without pausing or going around.
     pub fn paper_mode() -> Config {
         let mut cfg = Config::default();
         cfg.estimator.method = crate::estimate::Method::Paper;
         cfg.control = ControlConfig::paper();
         cfg.mission.landing_max_offset_m = 0.0;
+        cfg.mission.landing_go_arounds = 0;
         cfg
     }
 

@@ -331,6 +331,7 @@ impl FlightStack {
         let out = self.mission.step(&MissionInput {
             now_s,
             position_m: position,
+            velocity_mps: fresh.and(motion).map(|m| m.velocity_mps),
             flying: vehicle.flying,
             serial_switch_on: vehicle.serial_switch_on,
             autopilot: vehicle.autopilot,

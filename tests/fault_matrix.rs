@@ -379,9 +379,12 @@ fn landings_that_pause_again_and_again_still_land_on_the_deck() {
     for seed in 1..=8 {
         let r = run_flight(&s, &cfg, seed, FlightOptions { max_time_s: 60.0, ..FlightOptions::default() });
         let pauses = r.notices.iter().filter(|(_, n)| n.contains("descent paused")).count();
-        let landing_s = r.transitions.iter().find(|t| t.to == State::Landing).map(|t| t.at_s);
+        // The last landing: a go-around (see the next test) begins a new one.
+        let landing_s = r.transitions.iter().rev().find(|t| t.to == State::Landing).map(|t| t.at_s);
         let landed_s = r.transitions.iter().find(|t| t.to == State::Landed).map(|t| t.at_s);
         assert_landed(&r);
+        let go_arounds = r.transitions.iter().filter(|t| t.reason.starts_with("go-around")).count();
+        assert!(go_arounds <= cfg.mission.landing_go_arounds as usize, "{go_arounds} go-arounds");
         let took = landed_s.unwrap() - landing_s.unwrap();
         // An unpaused landing takes about 2 s (descent, touchdown, stepwise thrust cut);
         // the pauses add their time, and each restarts the descent where the UAV was,
@@ -391,4 +394,29 @@ fn landings_that_pause_again_and_again_still_land_on_the_deck() {
         paused_flights += usize::from(pauses > 0);
     }
     assert!(paused_flights >= 6, "only {paused_flights} of 8 landings paused");
+}
+
+/// Landings that go around (a 2 cm gate, so that the realistic world's drift near the
+/// deck trips it) climb back to W, use up no more go-arounds than allowed, and still end
+/// on the deck without ever dropping the vehicle.
+#[test]
+fn landings_that_go_around_climb_away_and_land_again() {
+    let s = scenario("circle-cw", |_| {});
+    let mut cfg = Config::default();
+    cfg.mission.landing_go_around_offset_m = 0.02;
+    let mut went_around = 0;
+    for seed in 1..=8 {
+        let r = run_flight(&s, &cfg, seed, FlightOptions { max_time_s: 60.0, ..FlightOptions::default() });
+        assert_landed(&r);
+        let arounds: Vec<_> = r.transitions.iter().filter(|t| t.reason.starts_with("go-around")).collect();
+        assert!(arounds.len() <= cfg.mission.landing_go_arounds as usize, "{:#?}", reasons(&r));
+        for t in &arounds {
+            assert_eq!((t.from, t.to), (State::Landing, State::Approach));
+            // The approach that follows reaches W again before the next landing.
+            let next = r.transitions.iter().find(|n| n.at_s > t.at_s).expect("a transition after it");
+            assert_eq!((next.to, next.reason.as_str()), (State::Landing, "waypoint W reached"));
+        }
+        went_around += usize::from(!arounds.is_empty());
+    }
+    assert!(went_around >= 4, "only {went_around} of 8 landings went around");
 }

@@ -120,6 +120,8 @@ pub static PARAMS: &[Param] = &[
     real!("MIS_LAND_SPD", 0.05, 0.6, |t| t.stack.mission.landing_descent_mps),
     real!("MIS_LAND_OFS", 0.0, 0.2, |t| t.stack.mission.landing_max_offset_m),
     real!("MIS_LAND_PAUSE", 0.0, 30.0, |t| t.stack.mission.landing_pause_max_s),
+    real!("MIS_LAND_GA_OFS", 0.02, 0.3, |t| t.stack.mission.landing_go_around_offset_m),
+    int!("MIS_LAND_GA", 0.0, 5.0, |t| t.stack.mission.landing_go_arounds),
     real!("FS_LOST_COAST", 0.05, 2.0, |t| t.stack.mission.lost_coast_s),
     Param {
         name: "FS_LOST_MODE",

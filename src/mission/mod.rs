@@ -1,5 +1,6 @@
 //! The flight state machine: idle → start → departure → tracking → approach → landing →
-//! landed, with explicit handling of a lost pattern, aborts, the RC switch and disarm.
+//! landed, with explicit handling of a lost pattern, aborts, the RC switch and disarm; a
+//! landing drifting off the pad low over the deck goes around (back to approach).
 //!
 //! Pure and synchronous: `step(input) -> output`, time passed in. Every transition
 //! carries its reason; the daemon and the simulator log them.
@@ -165,6 +166,16 @@ pub struct MissionConfig {
     pub landing_max_offset_m: f64,
     /// The pauses last this long in all; then the descent goes on wherever the UAV is.
     pub landing_pause_max_s: f64,
+    /// With the skids below this height, a landing heading for a touchdown farther than
+    /// `landing_go_around_offset_m` from the pad centre (where it is, carried on at its
+    /// velocity until the descent reaches the deck, at most 0.25 s ahead; not below 6 cm,
+    /// where the descent cannot be stopped short of the deck, and not once the skids have
+    /// touched it) is given up: the deck's ground effect
+    /// and downwash, strongest there, push a drifting UAV farther off. The UAV climbs
+    /// back to the waypoint W and lands again, at most `landing_go_arounds` times (0: never).
+    pub landing_go_around_below_m: f64,
+    pub landing_go_around_offset_m: f64,
+    pub landing_go_arounds: u32,
     /// A goal counts as reached within this distance.
     pub reached_tolerance_m: f64,
     /// Below this height above the deck a lost pattern no longer stops the landing.
@@ -246,6 +257,9 @@ impl Default for MissionConfig {
             landing_descent_mps: 0.25,
             landing_max_offset_m: 0.05,
             landing_pause_max_s: 3.0,
+            landing_go_around_below_m: 0.10,
+            landing_go_around_offset_m: 0.09,
+            landing_go_arounds: 2,
             reached_tolerance_m: 0.08,
             blind_landing_below_m: 0.10,
             thrust_cut_below_m: 0.03,
@@ -321,6 +335,7 @@ impl MissionConfig {
             ("takeoff_search_from", self.takeoff_search_from),
             ("takeoff_search_rate_per_s", self.takeoff_search_rate_per_s),
             ("liftoff_detect_m", self.liftoff_detect_m),
+            ("landing_go_around_offset_m", self.landing_go_around_offset_m),
         ];
         crate::invalid::require_positive("mission", &positive)?;
         for (k, v) in [
@@ -329,6 +344,7 @@ impl MissionConfig {
             ("landing_overshoot_m", self.landing_overshoot_m),
             ("landing_max_offset_m", self.landing_max_offset_m),
             ("landing_pause_max_s", self.landing_pause_max_s),
+            ("landing_go_around_below_m", self.landing_go_around_below_m),
             ("on_deck_below_m", self.on_deck_below_m),
             ("resume_wait_s", self.resume_wait_s),
             ("touchdown_confirm_s", self.touchdown_confirm_s),
@@ -461,6 +477,8 @@ pub struct MissionInput {
     pub now_s: f64,
     /// Estimated camera position (filtered, at `now_s`), if the pattern is tracked.
     pub position_m: Option<Vector3<f64>>,
+    /// Its velocity, where the stack filters one.
+    pub velocity_mps: Option<Vector3<f64>>,
     /// Motors running (LL_STATUS).
     pub flying: bool,
     pub serial_switch_on: bool,
@@ -516,13 +534,14 @@ enum Phase {
         reached_since_s: Option<f64>,
     },
     /// `setpoint_z_m` descends unless `pause` holds it; `last_z_m` is the last height seen
-    /// (or held); the skids are low since `low_since_s`; the thrust cut starts at
-    /// `cut_started_s` and stands at `thrust_scale`.
+    /// (or held); the skids are low since `low_since_s` (and were once if `touched`); the
+    /// thrust cut starts at `cut_started_s` and stands at `thrust_scale`.
     Landing {
         setpoint_z_m: f64,
         pause: DescentPause,
         last_z_m: f64,
         low_since_s: Option<f64>,
+        touched: bool,
         cut_started_s: Option<f64>,
         thrust_scale: f64,
     },
@@ -612,6 +631,11 @@ const LIFTOFF_STEPS: u32 = 3;
 /// A paused descent stays paused through a dropped frame or two; blind for longer it goes
 /// on (a blind hover near the deck drifts).
 const PAUSE_BLIND_S: f64 = 0.1;
+/// A go-around begun lower would not stop the landing's descent before the deck.
+const GO_AROUND_ABOVE_M: f64 = 0.06;
+/// The drift is carried on at most this long (a longer view mostly adds the velocity's
+/// noise: the position loop acts on the drift meanwhile).
+const GO_AROUND_HORIZON_S: f64 = 0.25;
 /// A thrust cut under way is withdrawn when the skids are seen this far above
 /// `thrust_cut_below_m` again: a gust or the deck's air cushion has lifted the vehicle,
 /// and cutting on would drop it from there. It begins again once they are low again.
@@ -696,6 +720,7 @@ fn landing_from(z_m: f64) -> Phase {
         pause: DescentPause::default(),
         last_z_m: z_m,
         low_since_s: None,
+        touched: false,
         cut_started_s: None,
         thrust_scale: 1.0,
     }
@@ -744,6 +769,8 @@ pub struct Mission {
     battery_low_since_s: Option<f64>,
     /// Since when motors run without a mission and without the pattern in view.
     running_unseen_since_s: Option<f64>,
+    /// Landings given up low and off the pad since the take-off.
+    go_arounds: u32,
 }
 
 impl Mission {
@@ -760,6 +787,7 @@ impl Mission {
             approach_held: false,
             battery_low_since_s: None,
             running_unseen_since_s: None,
+            go_arounds: 0,
         }
     }
 
@@ -833,6 +861,7 @@ impl Mission {
                 }
                 self.stopping = false;
                 self.approach_held = false;
+                self.go_arounds = 0;
                 (self.go(Phase::Start { search: None, climb: None }, now, "take-off commanded"), None)
             }
             (Command::Takeoff, State::Start | State::Departure | State::Tracking) => (None, None), // idempotent
@@ -981,7 +1010,7 @@ impl Mission {
             Phase::Departure { .. } => self.departure(inp, &mut transition),
             Phase::Tracking { .. } => self.tracking(inp, &mut transition),
             Phase::Approach { .. } => self.approach(inp, &mut transition),
-            Phase::Landing { .. } => self.landing(inp, dt, &mut notice),
+            Phase::Landing { .. } => self.landing(inp, dt, &mut transition, &mut notice),
             Phase::Lost { .. } => self.lost(inp, &mut transition),
         };
         MissionOutput { state: self.state(), flight, transition, refused, notice }
@@ -1199,12 +1228,18 @@ impl Mission {
         flight
     }
 
-    fn landing(&mut self, inp: &MissionInput, dt: f64, notice: &mut Option<String>) -> Flight {
+    fn landing(
+        &mut self,
+        inp: &MissionInput,
+        dt: f64,
+        transition: &mut Option<Transition>,
+        notice: &mut Option<String>,
+    ) -> Flight {
         let (now, cfg) = (inp.now_s, self.cfg);
         let pad = cfg.landing_position();
         let floor = pad.z - cfg.landing_overshoot_m;
         let seen_lately = self.last_seen_s.is_some_and(|t| now - t <= PAUSE_BLIND_S);
-        let Phase::Landing { setpoint_z_m, pause, last_z_m, low_since_s, cut_started_s, thrust_scale } =
+        let Phase::Landing { setpoint_z_m, pause, last_z_m, low_since_s, touched, cut_started_s, thrust_scale } =
             &mut self.phase
         else {
             unreachable!("called in landing")
@@ -1213,6 +1248,30 @@ impl Mission {
         let skid_height_m = cfg.skid_height_m(*last_z_m);
         let low = skid_height_m < cfg.thrust_cut_below_m;
         let offset_m = inp.position_m.map(|p| (p.xy() - pad.xy()).norm());
+        // Where the descent would put the skids on the deck.
+        let headed_m = inp.position_m.zip(inp.velocity_mps).map(|(p, v)| {
+            let down_s = (skid_height_m.max(0.0) / cfg.landing_descent_mps).min(GO_AROUND_HORIZON_S);
+            (p.xy() + v.xy() * down_s - pad.xy()).norm()
+        });
+        // A go-around needs the height to stop the descent in, and none after a touch (a
+        // bounce is the touchdown going on).
+        *touched |= low;
+        let go_around = !*touched
+            && skid_height_m > GO_AROUND_ABOVE_M
+            && skid_height_m < cfg.landing_go_around_below_m
+            && self.go_arounds < cfg.landing_go_arounds
+            && headed_m.is_some_and(|off| off > cfg.landing_go_around_offset_m);
+        if let (true, Some(off)) = (go_around, headed_m) {
+            self.go_arounds += 1;
+            let reason = format!(
+                "go-around: heading {:.1} cm off the pad, the skids {:.1} cm above the deck",
+                off * 100.0,
+                skid_height_m * 100.0
+            );
+            *transition = self.begin_approach(inp, &reason);
+            let Phase::Approach { ramp, .. } = &mut self.phase else { unreachable!("going around") };
+            return follow(ramp, now);
+        }
         let was_paused = pause.paused;
         *notice = pause.step(&cfg, offset_m, low, seen_lately, dt);
         if !pause.paused {
@@ -1308,6 +1367,7 @@ mod tests {
         MissionInput {
             now_s: now,
             position_m: pos,
+            velocity_mps: None,
             flying,
             serial_switch_on: true,
             autopilot: AutopilotStatus::READY,
@@ -1703,6 +1763,74 @@ mod tests {
             }
             assert!(t < 60.0, "the touchdown never completed");
         }
+    }
+
+    /// A step seeing the UAV at `position` moving at `velocity`.
+    fn moving(now: f64, position: Vector3<f64>, velocity: Vector3<f64>) -> MissionInput {
+        MissionInput { velocity_mps: Some(velocity), ..input(now, Some(position), true) }
+    }
+
+    #[test]
+    fn a_landing_headed_off_the_pad_low_goes_around_and_lands_again() {
+        let mut m = Mission::new(cfg());
+        let c = *m.config();
+        let mut t = fly_to_landing(&mut m);
+        let pad = c.landing_position();
+        let skids = |h: f64, off: f64| pad + Vector3::new(0.0, off, h);
+        let outward = Vector3::new(0.0, 0.3, 0.0);
+        // 3 cm off and still at 8 cm: it lands; drifting outward at 0.3 m/s it would be
+        // 10.5 cm off in 0.25 s.
+        t += 0.004;
+        assert!(m.step(&moving(t, skids(0.08, 0.03), Vector3::zeros())).transition.is_none());
+        for round in 1..=c.landing_go_arounds {
+            t += 0.004;
+            let out = m.step(&moving(t, skids(0.08, 0.03), outward));
+            let back = out.transition.expect("a go-around");
+            assert_eq!((back.from, back.to), (State::Landing, State::Approach), "round {round}");
+            assert_eq!(back.reason, "go-around: heading 10.5 cm off the pad, the skids 8.0 cm above the deck");
+            // The approach climbs from where the UAV is back to W, and lands again.
+            let mut pos = skids(0.08, 0.03);
+            let mut highest = pos.z;
+            while m.state() != State::Landing {
+                t += 0.004;
+                if let Flight::Position { setpoint, .. } = m.step(&input(t, Some(pos), true)).flight {
+                    pos = setpoint;
+                    highest = highest.max(pos.z);
+                }
+                assert!(t < 120.0, "stuck in {}", m.state());
+            }
+            assert!((highest - c.approach_waypoint().z).abs() < 1e-6, "climbed to W: {highest}");
+        }
+        // Its go-arounds used up, the landing goes on (paused off the centre).
+        t += 0.004;
+        let out = m.step(&moving(t, skids(0.08, 0.03), outward));
+        assert!(out.transition.is_none() && out.state == State::Landing);
+    }
+
+    #[test]
+    fn no_go_around_too_low_to_stop_the_descent_or_after_a_touch() {
+        let c = cfg();
+        let pad = c.landing_position();
+        let far_off = Vector3::new(0.0, 0.5, 0.0);
+        // At 5 cm the descent cannot be stopped above the deck: the touchdown goes on.
+        let mut m = Mission::new(c);
+        let mut t = fly_to_landing(&mut m);
+        t += 0.004;
+        assert!(m.step(&moving(t, pad + Vector3::new(0.0, 0.02, 0.05), far_off)).transition.is_none());
+        // Bounced back to 8 cm off the deck after touching it: no go-around either.
+        let mut m = Mission::new(c);
+        let mut t = fly_to_landing(&mut m);
+        for h in [0.01, 0.08] {
+            t += 0.004;
+            let out = m.step(&moving(t, pad + Vector3::new(0.0, 0.02, h), far_off));
+            assert!(out.transition.is_none(), "at {h}: {:?}", out.transition);
+        }
+        // Untouched at 8 cm, the same drift goes around.
+        let mut m = Mission::new(c);
+        let mut t = fly_to_landing(&mut m);
+        t += 0.004;
+        let out = m.step(&moving(t, pad + Vector3::new(0.0, 0.02, 0.08), far_off));
+        assert_eq!(out.transition.map(|t| t.to), Some(State::Approach));
     }
 
     #[test]
