@@ -367,17 +367,21 @@ fn a_height_rate_counted_downwards_is_not_used_for_a_hold() {
     }
 }
 
+/// Eight circle-cw flights (seeds 1–8) with `cfg`, each given a minute.
+fn circle_flights(cfg: &Config) -> impl Iterator<Item = FlightResult> + '_ {
+    let s = scenario("circle-cw", |_| {});
+    (1..=8).map(move |seed| run_flight(&s, cfg, seed, FlightOptions { max_time_s: 60.0, ..FlightOptions::default() }))
+}
+
 /// Landings that pause again and again (a 1.5 cm gate, so that the realistic world's
 /// downwash trips it) still end on the deck, within the pause time, never dropping the
 /// vehicle: a pause is only ever a held height above the touchdown.
 #[test]
 fn landings_that_pause_again_and_again_still_land_on_the_deck() {
-    let s = scenario("circle-cw", |_| {});
     let mut cfg = Config::default();
     cfg.mission.landing_max_offset_m = 0.015;
     let mut paused_flights = 0;
-    for seed in 1..=8 {
-        let r = run_flight(&s, &cfg, seed, FlightOptions { max_time_s: 60.0, ..FlightOptions::default() });
+    for r in circle_flights(&cfg) {
         let pauses = r.notices.iter().filter(|(_, n)| n.contains("descent paused")).count();
         // The last landing: a go-around (see the next test) begins a new one.
         let landing_s = r.transitions.iter().rev().find(|t| t.to == State::Landing).map(|t| t.at_s);
@@ -401,12 +405,10 @@ fn landings_that_pause_again_and_again_still_land_on_the_deck() {
 /// on the deck without ever dropping the vehicle.
 #[test]
 fn landings_that_go_around_climb_away_and_land_again() {
-    let s = scenario("circle-cw", |_| {});
     let mut cfg = Config::default();
     cfg.mission.landing_go_around_offset_m = 0.02;
     let mut went_around = 0;
-    for seed in 1..=8 {
-        let r = run_flight(&s, &cfg, seed, FlightOptions { max_time_s: 60.0, ..FlightOptions::default() });
+    for r in circle_flights(&cfg) {
         assert_landed(&r);
         let arounds: Vec<_> = r.transitions.iter().filter(|t| t.reason.starts_with("go-around")).collect();
         assert!(arounds.len() <= cfg.mission.landing_go_arounds as usize, "{:#?}", reasons(&r));
