@@ -135,8 +135,6 @@ pub struct FlightStack {
     /// The last fresh frame's result, which a repeated frame reports again.
     last_result: Option<Result<Estimate, EstimateError>>,
     last_command: CtrlInput,
-    /// The last command searched the lift-off thrust: the deck holds the vehicle up.
-    on_deck: bool,
     /// The motion carried on since the last spot was seen, to aim the camera by.
     blind_track: Option<DeadReckoning>,
     turn_rate: TurnRateFilter,
@@ -158,7 +156,6 @@ impl FlightStack {
             last_valid: None,
             last_result: None,
             last_command: CtrlInput::default(),
-            on_deck: false,
             blind_track: None,
             turn_rate: TurnRateFilter::default(),
             height_rate: HeightRateCheck::default(),
@@ -204,7 +201,7 @@ impl FlightStack {
         if self.mission.state().airborne() && self.last_command.thrust > 0 {
             let ratio = self.last_command.thrust as f64 / self.controller.hover_thrust();
             a.z = crate::control::GRAVITY_MPS2 * ((ratio * ratio) * roll.cos() * pitch.cos() - 1.0);
-            if self.on_deck {
+            if self.mission.searching_liftoff_thrust() {
                 a.z = a.z.max(0.0);
             }
         }
@@ -387,7 +384,6 @@ impl FlightStack {
         if let AutopilotRequest::Sticks(c) = request {
             self.last_command = c;
         }
-        self.on_deck = matches!(out.flight, Flight::Liftoff { .. });
         // Pan/tilt: centre the spots' centroid, or look where the pattern should be.
         // The track runs from the last fresh pose until the next: spots seen without a
         // pose (one LED, a pose the filter does not take yet) do not restart it from a

@@ -795,6 +795,11 @@ impl Mission {
         self.phase.state()
     }
 
+    /// The take-off is searching the lift-off thrust: the vehicle still sits on the deck.
+    pub fn searching_liftoff_thrust(&self) -> bool {
+        matches!(self.phase, Phase::Start { search: Some(_), climb: None })
+    }
+
     pub fn config(&self) -> &MissionConfig {
         &self.cfg
     }
