@@ -232,7 +232,14 @@ def main():
     result = s.command(mavutil.mavlink.MAV_CMD_NAV_LAND)
     expect(result == mavutil.mavlink.MAV_RESULT_ACCEPTED, f"approach gave {result}")
     s.wait("landed and disarmed", lambda m: s.states[-1] == "landed" and s.armed is False, 40)
-    expect(s.states[3:7] == ["tracking", "approach", "landing", "landed"], f"states {s.states}")
+    # A landing that drifts off the pad low over the deck goes around (back to approach)
+    # at most twice before it lands.
+    landing = s.states[3:]
+    rounds = (len(landing) - 2) // 2
+    expect(
+        1 <= rounds <= 3 and landing == ["tracking"] + ["approach", "landing"] * rounds + ["landed"],
+        f"states {s.states}",
+    )
     print("approach accepted; states", s.states, "motors off")
 
     # Every message type seen has passed its checks.
