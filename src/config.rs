@@ -388,8 +388,11 @@ impl Config {
         let mut cfg: Config =
             toml::from_str(text).map_err(|e| ConfigError::Parse { path: path.into(), message: e.to_string() })?;
         if !overrides.is_empty() {
-            let mut table: toml::Table =
-                toml::from_str(text).map_err(|e| ConfigError::Parse { path: path.into(), message: e.to_string() })?;
+            // On the whole configuration as read: a key set in a section the file leaves to
+            // its defaults (`control.xy.kd` with no `[control.xy]`) keeps the section's other
+            // values.
+            let mut table = toml::Table::try_from(&cfg)
+                .map_err(|e| ConfigError::Parse { path: path.into(), message: e.to_string() })?;
             for arg in overrides {
                 let err = |message: String| ConfigError::Override { arg: arg.clone(), message };
                 let (key, value) = arg.split_once('=').ok_or_else(|| err("expected KEY=VALUE".into()))?;
@@ -624,6 +627,31 @@ rotor_radius_m = 2.0
         assert_eq!(c.camera.backend, CameraBackend::Udp, "an unquoted word is a string");
         let e = Config::parse("", "x.toml", &["camera.nope=1".into()]).unwrap_err().to_string();
         assert!(e.contains("nope"), "{e}");
+    }
+
+    #[test]
+    fn an_override_in_a_section_the_file_leaves_out_keeps_its_other_defaults() {
+        // `[control.xy]` has no defaults of its own (x/y, z and yaw differ): the override
+        // lands on the configuration as read, not on an empty section.
+        let c = Config::parse(
+            "[mission]
+auto_takeoff = true
+",
+            "x.toml",
+            &["control.xy.kdd=0".into()],
+        )
+        .unwrap();
+        let d = Config::default();
+        assert_eq!(c.control.xy.kdd, 0.0);
+        assert_eq!((c.control.xy.kp, c.control.xy.kd), (d.control.xy.kp, d.control.xy.kd));
+        assert!(c.mission.auto_takeoff, "the file's own values stay");
+        let c = Config::parse(
+            "[control.z]\nkp = 900.0\nki = 0.0\nkd = 400.0\ni_limit = 0.0\nout_limit = 800.0\n",
+            "x.toml",
+            &["control.z.kp=1000".into()],
+        )
+        .unwrap();
+        assert_eq!((c.control.z.kp, c.control.z.kd), (1000.0, 400.0));
     }
 
     #[test]
