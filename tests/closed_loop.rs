@@ -43,6 +43,20 @@ fn the_same_seed_gives_the_same_summary() {
 }
 
 #[test]
+fn the_commanded_tilt_is_reported_per_phase_and_stays_within_the_safety_clamp() {
+    let cfg = Config::default();
+    let (summary, _) = montecarlo::run(&Scenario::built_in("circle-ccw").unwrap(), &cfg, 4, 5, &|_, _| {});
+    let limit = cfg.safety.max_tilt_deg;
+    for (phase, t) in &summary.commanded_tilt {
+        assert!(t.samples > 100, "{phase}: {t:?}");
+        assert!(t.max_abs.pitch_deg <= limit && t.max_abs.roll_deg <= limit, "{phase}: {t:?}");
+        assert!(t.std.pitch_deg > 0.0 && t.std.roll_deg > 0.0, "{phase}: the controller works: {t:?}");
+    }
+    let json = serde_json::to_value(&summary).unwrap();
+    assert!(json["commanded_tilt"]["tracking"]["std"]["roll_deg"].as_f64().is_some(), "in the JSON");
+}
+
+#[test]
 fn a_camera_stall_in_tracking_is_coasted_held_and_recovered() {
     let mut s = Scenario::built_in("circle-cw").unwrap();
     s.faults.camera_stall_at_s = 9.0;

@@ -9,10 +9,11 @@ use irland_hal::asctec::{AutopilotRequest, AutopilotTelemetry};
 use irland_hal::camera::IrCamera;
 use serde::Serialize;
 
-use super::metrics::PhaseAccs;
+use super::metrics::{PhaseAccs, PhaseTilts};
 use super::scenario::{within, Scenario};
 use super::world::{Contact, World, WorldParams, PHYSICS_DT_S};
 use crate::config::Config;
+use crate::control::safety::STICK_PER_DEG;
 use crate::control_loop::{CameraInput, ControlLoop, LoopConfig, LoopInput, TelemetryInput};
 use crate::daemon::devices;
 use crate::estimate::geometry::wrap_angle;
@@ -80,6 +81,8 @@ pub struct FlightResult {
     pub control: PhaseAccs,
     /// Estimate − desired, as the paper's tables measure the control error.
     pub control_as_estimated: PhaseAccs,
+    /// The stack's commanded pitch and roll.
+    pub commanded_tilt: PhaseTilts,
     pub estimation: PhaseAccs,
     pub touchdown: Option<Contact>,
     /// Every time the skids met a surface.
@@ -234,6 +237,7 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
         failure: None,
         control: PhaseAccs::default(),
         control_as_estimated: PhaseAccs::default(),
+        commanded_tilt: PhaseTilts::default(),
         estimation: PhaseAccs::default(),
         touchdown: None,
         contacts: Vec::new(),
@@ -352,6 +356,9 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
                     let want_yaw = est.position_m.y.atan2(est.position_m.x);
                     let e = est.position_m - sp;
                     result.control_as_estimated.0[i].add(e.x, e.y, e.z, wrap_angle(est.yaw_rad - want_yaw));
+                }
+                if let AutopilotRequest::Sticks(c) = out.request {
+                    result.commanded_tilt.0[i].add(c.pitch as f64 / STICK_PER_DEG, c.roll as f64 / STICK_PER_DEG);
                 }
                 if let Ok(est) = &out.estimate {
                     let shown = world.shown_truth;

@@ -85,6 +85,76 @@ impl PhaseAccs {
     }
 }
 
+/// Running sums of the commanded tilt (pitch and roll, degrees) over one phase: what the
+/// accuracy costs. Estimation noise the controller passes on to the sticks shakes the
+/// vehicle and its camera and drains the battery, and none of it shows in the position
+/// errors once the attitude loop has filtered it.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TiltAcc {
+    n: u64,
+    sum: [f64; 2],
+    sum_sq: [f64; 2],
+    max_abs: [f64; 2],
+}
+
+impl TiltAcc {
+    pub fn add(&mut self, pitch_deg: f64, roll_deg: f64) {
+        let v = [pitch_deg, roll_deg];
+        if v.iter().any(|x| !x.is_finite()) {
+            return;
+        }
+        self.n += 1;
+        for (i, x) in v.iter().enumerate() {
+            self.sum[i] += x;
+            self.sum_sq[i] += x * x;
+            self.max_abs[i] = self.max_abs[i].max(x.abs());
+        }
+    }
+
+    pub fn merge(&mut self, o: &TiltAcc) {
+        self.n += o.n;
+        for i in 0..2 {
+            self.sum[i] += o.sum[i];
+            self.sum_sq[i] += o.sum_sq[i];
+            self.max_abs[i] = self.max_abs[i].max(o.max_abs[i]);
+        }
+    }
+
+    pub fn stats(&self) -> TiltStats {
+        let n = self.n.max(1) as f64;
+        let mean: [f64; 2] = std::array::from_fn(|i| self.sum[i] / n);
+        let std: [f64; 2] = std::array::from_fn(|i| (self.sum_sq[i] / n - mean[i] * mean[i]).max(0.0).sqrt());
+        let c = |a: [f64; 2]| PitchRoll { pitch_deg: round2(a[0]), roll_deg: round2(a[1]) };
+        TiltStats { samples: self.n, mean: c(mean), std: c(std), max_abs: c(self.max_abs) }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PitchRoll {
+    pub pitch_deg: f64,
+    pub roll_deg: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TiltStats {
+    pub samples: u64,
+    pub mean: PitchRoll,
+    pub std: PitchRoll,
+    pub max_abs: PitchRoll,
+}
+
+/// One tilt accumulator per phase.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PhaseTilts(pub [TiltAcc; 4]);
+
+impl PhaseTilts {
+    pub fn merge(&mut self, o: &PhaseTilts) {
+        for i in 0..4 {
+            self.0[i].merge(&o.0[i]);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -103,5 +173,23 @@ mod tests {
         assert!((s.mean.x_cm - 0.67).abs() < 0.01);
         assert_eq!(s.max_abs.x_cm, 3.0);
         assert!(s.std.x_cm > 2.0);
+    }
+
+    #[test]
+    fn tilt_mean_spread_and_largest() {
+        let mut a = TiltAcc::default();
+        for roll in [4.0, -4.0, 4.0, -4.0] {
+            a.add(1.0, roll);
+        }
+        let mut b = TiltAcc::default();
+        b.add(f64::NAN, 0.0);
+        b.add(1.0, -10.0);
+        a.merge(&b);
+        let s = a.stats();
+        assert_eq!(s.samples, 5);
+        assert_eq!((s.mean.pitch_deg, s.std.pitch_deg), (1.0, 0.0), "a steady lean has no spread");
+        assert_eq!(s.mean.roll_deg, -2.0);
+        assert!((s.std.roll_deg - 24f64.sqrt()).abs() < 0.01, "{}", s.std.roll_deg);
+        assert_eq!(s.max_abs.roll_deg, 10.0);
     }
 }

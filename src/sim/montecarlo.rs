@@ -7,7 +7,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::flight::{run_flight, FlightOptions, FlightResult};
-use super::metrics::{ErrorAcc, PhaseAccs, PhaseStats, PHASES};
+use super::metrics::{ErrorAcc, PhaseAccs, PhaseStats, PhaseTilts, TiltStats, PHASES};
 use super::scenario::Scenario;
 use crate::config::Config;
 use crate::estimate::Method;
@@ -60,6 +60,9 @@ pub struct Summary {
     /// estimation noise included).
     pub phases_as_estimated: std::collections::BTreeMap<String, PhaseStats>,
     pub estimation: std::collections::BTreeMap<String, PhaseStats>,
+    /// The stack's commanded pitch and roll per phase, degrees: the effort behind the
+    /// errors above.
+    pub commanded_tilt: std::collections::BTreeMap<String, TiltStats>,
     pub touchdown: TouchdownStats,
     pub failures: Vec<FailureRecord>,
 }
@@ -96,6 +99,7 @@ pub fn summarise(scenario: &Scenario, cfg: &Config, results: &[FlightResult], wa
     let mut control = PhaseAccs::default();
     let mut as_estimated = PhaseAccs::default();
     let mut estimation = PhaseAccs::default();
+    let mut tilt = PhaseTilts::default();
     let mut touch = ErrorAcc::default();
     let mut max_radial: f64 = 0.0;
     let mut vz_sum = 0.0;
@@ -104,6 +108,7 @@ pub fn summarise(scenario: &Scenario, cfg: &Config, results: &[FlightResult], wa
         control.merge(&r.control);
         as_estimated.merge(&r.control_as_estimated);
         estimation.merge(&r.estimation);
+        tilt.merge(&r.commanded_tilt);
         if let Some(t) = r.touchdown {
             touch.add(t.offset_m.x, t.offset_m.y, 0.0, t.yaw_rad);
             max_radial = max_radial.max(t.offset_m.norm() * 100.0);
@@ -127,6 +132,7 @@ pub fn summarise(scenario: &Scenario, cfg: &Config, results: &[FlightResult], wa
         phases: by_phase(&control),
         phases_as_estimated: by_phase(&as_estimated),
         estimation: by_phase(&estimation),
+        commanded_tilt: PHASES.iter().enumerate().map(|(i, p)| (p.to_string(), tilt.0[i].stats())).collect(),
         touchdown: TouchdownStats {
             samples: t.samples,
             mean: XyCm { x_cm: t.mean.x_cm, y_cm: t.mean.y_cm },
@@ -192,6 +198,23 @@ pub fn table(s: &Summary) -> String {
     let _ = writeln!(out, "estimation error (estimate − truth)");
     for p in PHASES {
         row(&mut out, p, &s.estimation[p]);
+    }
+    let _ = writeln!(out, "commanded tilt, degrees (pitch, roll)");
+    let _ =
+        writeln!(out, "{:<10} | {:>6} {:>6} | {:>6} {:>6} | {:>6} {:>6}", "phase", "θ", "φ", "σθ", "σφ", "|θ|", "|φ|");
+    for p in PHASES {
+        let t = &s.commanded_tilt[p];
+        let _ = writeln!(
+            out,
+            "{:<10} | {:>6.1} {:>6.1} | {:>6.1} {:>6.1} | {:>6.1} {:>6.1}",
+            p,
+            t.mean.pitch_deg,
+            t.mean.roll_deg,
+            t.std.pitch_deg,
+            t.std.roll_deg,
+            t.max_abs.pitch_deg,
+            t.max_abs.roll_deg
+        );
     }
     let _ = writeln!(
         out,
