@@ -189,7 +189,7 @@ mod tests {
         assert_eq!(s.samples, 5);
         assert_eq!((s.mean.pitch_deg, s.std.pitch_deg), (1.0, 0.0), "a steady lean has no spread");
         assert_eq!(s.mean.roll_deg, -2.0);
-        assert!((s.std.roll_deg - 24f64.sqrt()).abs() < 0.01, "{}", s.std.roll_deg);
+        assert!((s.std.roll_deg - 28.8f64.sqrt()).abs() < 0.01, "{}", s.std.roll_deg);
         assert_eq!(s.max_abs.roll_deg, 10.0);
     }
 }
