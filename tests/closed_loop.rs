@@ -73,6 +73,30 @@ fn a_camera_stall_in_tracking_is_coasted_held_and_recovered() {
 }
 
 #[test]
+fn a_carrier_turning_faster_than_the_uav_can_follow_is_lost_without_sinking_into_the_floor() {
+    // At 90 °/s the tracking position moves at 2.4 m/s on a 1.5 m circle: more than the
+    // 20° tilt limit can follow, so the UAV falls behind, banked and sinking, and loses
+    // the pattern. The blind hold must stop that sink on the autopilot's height rate; a
+    // hold allowed only 8 % over a hover estimate the banked chase had left low sank
+    // into the floor within about a second in nearly every such flight.
+    let mut s = Scenario::built_in("rotate-cw").unwrap();
+    s.carrier.rate_dps = 90.0;
+    let (_, results) = montecarlo::run(&s, &Config::default(), 16, 11, &|_, _| {});
+    let mut lost = 0;
+    for r in &results {
+        let Some(lost_at_s) = r.transitions.iter().find(|t| t.to == State::Lost).map(|t| t.at_s) else {
+            continue;
+        };
+        lost += 1;
+        if let Some((_, reason)) = r.failure.as_ref().filter(|(_, reason)| reason.contains("ground")) {
+            let held_s = r.sim_time_s - lost_at_s;
+            assert!(held_s > 5.0, "flight {}: {reason} {held_s:.1} s after the pattern was lost", r.seed);
+        }
+    }
+    assert!(lost >= 4, "only {lost} of 16 flights lost the pattern");
+}
+
+#[test]
 fn the_rc_switch_hands_control_back_to_the_pilot() {
     let mut s = Scenario::built_in("circle-ccw").unwrap();
     s.faults.rc_switch_off_at_s = 8.0;

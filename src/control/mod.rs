@@ -277,15 +277,19 @@ impl FlightController {
     /// hold. With it the hold keeps the height it began at (the height loop's gains on the
     /// height climbed since and on the rate), and a thrust offset (climb, sink) becomes a
     /// steady rate of about offset / kd instead of a growing one. A height rate no level
-    /// hold reaches is a sensor fault and ignored, so is one frozen at a value, and the
-    /// correction stays within a small share of the hover thrust: a wrong reading cannot
-    /// take the lift away.
+    /// hold reaches is a sensor fault and ignored, so is one frozen at a value. Less thrust
+    /// stays within a small share of the hover thrust: a wrong reading cannot take the
+    /// lift away. More may reach a quarter of it: after a hard-banked chase the hover
+    /// estimate was found 8 % low, and a hold held to 8 % then sank at 0.6 m/s into the
+    /// floor with the rate seen and trusted.
     fn level(&mut self, thrust_offset: f64, inp: &ControlInput) -> CtrlInput {
         const PLAUSIBLE_CLIMB_MPS: f64 = 2.0;
         const FROZEN_AFTER_S: f64 = 0.5;
-        const AUTHORITY: f64 = 0.08;
+        const AUTHORITY_DOWN: f64 = 0.08;
+        const AUTHORITY_UP: f64 = 0.25;
         let z = self.cfg.z;
-        let limit = (AUTHORITY * self.hover.value()).min(z.out_limit);
+        let down = (AUTHORITY_DOWN * self.hover.value()).min(z.out_limit);
+        let up = (AUTHORITY_UP * self.hover.value()).min(z.out_limit);
         let now = inp.now_s;
         let correction = match inp.climb_mps.filter(|c| c.abs() <= PLAUSIBLE_CLIMB_MPS) {
             Some(climb) => {
@@ -307,7 +311,7 @@ impl FlightController {
                 if now - h.unchanged_since_s > FROZEN_AFTER_S {
                     0.0
                 } else {
-                    (-(z.kp * h.climbed_m + z.kd * climb)).clamp(-limit, limit)
+                    (-(z.kp * h.climbed_m + z.kd * climb)).clamp(-down, up)
                 }
             }
             None => 0.0,
@@ -538,6 +542,11 @@ mod tests {
             inp.climb_mps = Some(1.5);
         }
         assert_eq!(thrust as f64, hover);
+        // A fast sink is stopped with up to a quarter more than the hover estimate.
+        let mut c = FlightController::new(ControlConfig::default());
+        let mut inp = blind(Flight::Level { thrust_offset: 0.0 });
+        inp.climb_mps = Some(-1.5);
+        assert_eq!(c.step(&inp).thrust, (hover * 1.25).round() as i16);
     }
 
     #[test]
