@@ -97,6 +97,23 @@ fn a_carrier_turning_faster_than_the_uav_can_follow_is_lost_without_sinking_into
 }
 
 #[test]
+fn a_camera_stall_in_the_landing_does_not_bring_the_lost_hold_down_onto_the_deck() {
+    // One second without frames at 18.5 s, as the descent from W begins in most flights.
+    // Carried on through the coast, the descent brought the lost hold that followed down
+    // onto the deck in one flight of five.
+    let mut s = Scenario::built_in("circle-cw").unwrap();
+    s.faults.camera_stall_at_s = 18.5;
+    s.faults.camera_stall_s = 1.0;
+    let (summary, results) = montecarlo::run(&s, &Config::default(), 24, 2, &|_, _| {});
+    let on_deck = results
+        .iter()
+        .filter(|r| r.failure.as_ref().is_some_and(|(phase, reason)| phase == "lost" && reason.contains("deck")))
+        .count();
+    assert!(on_deck <= 1, "{on_deck} of 24 lost holds touched the deck: {:?}", summary.failures);
+    assert!(summary.succeeded >= 20, "{} of 24 landed", summary.succeeded);
+}
+
+#[test]
 fn the_rc_switch_hands_control_back_to_the_pilot() {
     let mut s = Scenario::built_in("circle-ccw").unwrap();
     s.faults.rc_switch_off_at_s = 8.0;

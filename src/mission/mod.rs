@@ -1279,7 +1279,11 @@ impl Mission {
         }
         let was_paused = pause.paused;
         *notice = pause.step(&cfg, offset_m, low, seen_lately, dt);
-        if !pause.paused {
+        // Unseen above the blind-landing height, the descent waits for the pattern: carried
+        // on through the coast it brought the lost hold that follows down to the deck.
+        let blind_high = inp.position_m.is_none() && skid_height_m >= cfg.blind_landing_below_m;
+        let descending = !pause.paused && !blind_high;
+        if descending {
             *setpoint_z_m = (*setpoint_z_m - cfg.landing_descent_mps * dt).max(floor);
         } else if !was_paused {
             *setpoint_z_m = pause.hold_height_m(*setpoint_z_m, *last_z_m);
@@ -1312,7 +1316,7 @@ impl Mission {
             self.stopping = true;
             return Flight::StopMotors;
         }
-        let descending = !pause.paused && *setpoint_z_m > floor;
+        let descending = descending && *setpoint_z_m > floor;
         Flight::Position {
             setpoint: Vector3::new(pad.x, pad.y, *setpoint_z_m),
             velocity: Vector3::new(0.0, 0.0, if descending { -cfg.landing_descent_mps } else { 0.0 }),
@@ -1773,6 +1777,31 @@ mod tests {
     /// A step seeing the UAV at `position` moving at `velocity`.
     fn moving(now: f64, position: Vector3<f64>, velocity: Vector3<f64>) -> MissionInput {
         MissionInput { velocity_mps: Some(velocity), ..input(now, Some(position), true) }
+    }
+
+    #[test]
+    fn a_landing_unseen_above_the_blind_height_waits_for_the_pattern_and_below_it_goes_on() {
+        let mut m = Mission::new(cfg());
+        let c = *m.config();
+        let mut t = fly_to_landing(&mut m);
+        let at = |h: f64| Some(c.landing_position() + Vector3::new(0.0, 0.0, h));
+        // Seen with the skids 12 cm up, then not: the descent holds through the coast.
+        t += 0.004;
+        let seen = setpoint_z(&m.step(&input(t, at(0.12), true)));
+        for _ in 0..75 {
+            t += 0.004;
+            let out = m.step(&input(t, None, true));
+            assert_eq!(out.state, State::Landing, "coasting");
+            assert_eq!(setpoint_z(&out), seen, "held while unseen 12 cm up");
+        }
+        // Seen again: on down.
+        t += 0.004;
+        assert!(setpoint_z(&m.step(&input(t, at(0.12), true))) < seen);
+        // Unseen below the blind-landing height: the descent goes on blind.
+        t += 0.004;
+        let low = setpoint_z(&m.step(&input(t, at(0.08), true)));
+        t += 0.004;
+        assert!(setpoint_z(&m.step(&input(t, None, true))) < low);
     }
 
     #[test]
