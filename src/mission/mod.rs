@@ -187,6 +187,10 @@ pub struct MissionConfig {
     /// Pattern lost: coast on the motion estimate this long before reacting.
     pub lost_coast_s: f64,
     pub lost_strictness: LostStrictness,
+    /// Lost over the deck (in the approach or the landing) with `hold-and-reacquire`: climb
+    /// this long at `lost_climb_thrust_stick` before holding. A hold a few centimetres over
+    /// a moving deck drifts onto it (0: hold at once).
+    pub lost_over_deck_climb_s: f64,
     pub max_retries: u32,
     /// Lost this long in total: serial control is released to the RC pilot (the motors
     /// are never stopped in the air). Formerly `lost_motors_off_s`, still read.
@@ -266,6 +270,7 @@ impl Default for MissionConfig {
             touchdown_confirm_s: 0.15,
             lost_coast_s: 0.4,
             lost_strictness: LostStrictness::HoldAndReacquire,
+            lost_over_deck_climb_s: 0.5,
             max_retries: 2,
             lost_release_s: 10.0,
             on_deck_below_m: 0.04,
@@ -345,6 +350,7 @@ impl MissionConfig {
             ("landing_max_offset_m", self.landing_max_offset_m),
             ("landing_pause_max_s", self.landing_pause_max_s),
             ("landing_go_around_below_m", self.landing_go_around_below_m),
+            ("lost_over_deck_climb_s", self.lost_over_deck_climb_s),
             ("on_deck_below_m", self.on_deck_below_m),
             ("resume_wait_s", self.resume_wait_s),
             ("touchdown_confirm_s", self.touchdown_confirm_s),
@@ -1354,6 +1360,12 @@ impl Mission {
         let in_state = now - self.entered_s;
         let sink = Flight::Level { thrust_offset: -cfg.lost_sink_thrust_stick };
         match cfg.lost_strictness {
+            // Over the deck, clear of it first: a hold that drifts there touches it.
+            LostStrictness::HoldAndReacquire
+                if matches!(*from, State::Approach | State::Landing) && in_state < cfg.lost_over_deck_climb_s =>
+            {
+                Flight::Level { thrust_offset: cfg.lost_climb_thrust_stick }
+            }
             LostStrictness::HoldAndReacquire => Flight::Level { thrust_offset: 0.0 },
             LostStrictness::Sink => sink,
             LostStrictness::ClimbAndRetry if *retries < cfg.max_retries => {
@@ -1927,6 +1939,27 @@ mod tests {
         let out = m.step(&input(t0 + 1.5, Some(m.config().tracking_position()), true));
         assert_eq!(out.state, State::Tracking);
         assert_eq!(out.transition.unwrap().reason, "pattern reacquired");
+    }
+
+    #[test]
+    fn lost_over_the_deck_climbs_clear_of_it_before_holding() {
+        let mut m = Mission::new(cfg());
+        let c = *m.config();
+        let mut t = fly_to_landing(&mut m);
+        t += 0.004;
+        m.step(&input(t, Some(c.landing_position() + Vector3::new(0.0, 0.0, 0.12)), true));
+        let lost_at = t + c.lost_coast_s + 0.01;
+        let out = m.step(&input(lost_at, None, true));
+        assert_eq!(out.state, State::Lost);
+        let climb = Flight::Level { thrust_offset: c.lost_climb_thrust_stick };
+        assert_eq!(out.flight, climb);
+        assert_eq!(m.step(&input(lost_at + 0.4, None, true)).flight, climb);
+        let hold = Flight::Level { thrust_offset: 0.0 };
+        assert_eq!(m.step(&input(lost_at + 0.6, None, true)).flight, hold);
+        // Lost away from the deck: the hold at once.
+        let mut m = Mission::new(cfg());
+        let t0 = fly_to_tracking(&mut m);
+        assert_eq!(m.step(&input(t0 + 1.0, None, true)).flight, hold);
     }
 
     #[test]
