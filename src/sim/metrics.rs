@@ -3,19 +3,25 @@
 
 use serde::{Deserialize, Serialize};
 
-/// Running sums of one four-channel error signal (x, y, z, yaw).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct ErrorAcc {
-    pub n: u64,
-    sum: [f64; 4],
-    sum_sq: [f64; 4],
-    max_abs: [f64; 4],
+/// Running sums of an N-channel signal: count, sums, sums of squares and the largest
+/// magnitude per channel.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Sums<const N: usize> {
+    n: u64,
+    sum: [f64; N],
+    sum_sq: [f64; N],
+    max_abs: [f64; N],
 }
 
-impl ErrorAcc {
-    /// Adds one sample: metres for x, y, z and radians for yaw (stored as cm and degrees).
-    pub fn add(&mut self, dx_m: f64, dy_m: f64, dz_m: f64, dyaw_rad: f64) {
-        let v = [dx_m * 100.0, dy_m * 100.0, dz_m * 100.0, dyaw_rad.to_degrees()];
+impl<const N: usize> Default for Sums<N> {
+    fn default() -> Self {
+        Sums { n: 0, sum: [0.0; N], sum_sq: [0.0; N], max_abs: [0.0; N] }
+    }
+}
+
+impl<const N: usize> Sums<N> {
+    /// A sample with any channel not finite is left out whole.
+    fn add(&mut self, v: [f64; N]) {
         if v.iter().any(|x| !x.is_finite()) {
             return;
         }
@@ -27,26 +33,42 @@ impl ErrorAcc {
         }
     }
 
-    pub fn merge(&mut self, o: &ErrorAcc) {
+    fn merge(&mut self, o: &Self) {
         self.n += o.n;
-        for i in 0..4 {
+        for i in 0..N {
             self.sum[i] += o.sum[i];
             self.sum_sq[i] += o.sum_sq[i];
             self.max_abs[i] = self.max_abs[i].max(o.max_abs[i]);
         }
     }
 
-    pub fn stats(&self) -> PhaseStats {
+    /// Mean, standard deviation and largest magnitude per channel, to 0.01.
+    fn moments(&self) -> [[f64; N]; 3] {
         let n = self.n.max(1) as f64;
-        let mean: [f64; 4] = std::array::from_fn(|i| self.sum[i] / n);
-        let std: [f64; 4] = std::array::from_fn(|i| (self.sum_sq[i] / n - mean[i] * mean[i]).max(0.0).sqrt());
-        let c = |a: [f64; 4]| Channels {
-            x_cm: round2(a[0]),
-            y_cm: round2(a[1]),
-            z_cm: round2(a[2]),
-            yaw_deg: round2(a[3]),
-        };
-        PhaseStats { samples: self.n, mean: c(mean), std: c(std), max_abs: c(self.max_abs) }
+        let mean: [f64; N] = std::array::from_fn(|i| self.sum[i] / n);
+        let std: [f64; N] = std::array::from_fn(|i| (self.sum_sq[i] / n - mean[i] * mean[i]).max(0.0).sqrt());
+        [mean, std, self.max_abs].map(|a| a.map(round2))
+    }
+}
+
+/// Running sums of one four-channel error signal (x, y, z, yaw).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ErrorAcc(Sums<4>);
+
+impl ErrorAcc {
+    /// Adds one sample: metres for x, y, z and radians for yaw (stored as cm and degrees).
+    pub fn add(&mut self, dx_m: f64, dy_m: f64, dz_m: f64, dyaw_rad: f64) {
+        self.0.add([dx_m * 100.0, dy_m * 100.0, dz_m * 100.0, dyaw_rad.to_degrees()]);
+    }
+
+    pub fn merge(&mut self, o: &ErrorAcc) {
+        self.0.merge(&o.0);
+    }
+
+    pub fn stats(&self) -> PhaseStats {
+        let c = |a: [f64; 4]| Channels { x_cm: a[0], y_cm: a[1], z_cm: a[2], yaw_deg: a[3] };
+        let [mean, std, max_abs] = self.0.moments();
+        PhaseStats { samples: self.0.n, mean: c(mean), std: c(std), max_abs: c(max_abs) }
     }
 }
 
@@ -90,42 +112,21 @@ impl PhaseAccs {
 /// vehicle and its camera and drains the battery, and none of it shows in the position
 /// errors once the attitude loop has filtered it.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct TiltAcc {
-    n: u64,
-    sum: [f64; 2],
-    sum_sq: [f64; 2],
-    max_abs: [f64; 2],
-}
+pub struct TiltAcc(Sums<2>);
 
 impl TiltAcc {
     pub fn add(&mut self, pitch_deg: f64, roll_deg: f64) {
-        let v = [pitch_deg, roll_deg];
-        if v.iter().any(|x| !x.is_finite()) {
-            return;
-        }
-        self.n += 1;
-        for (i, x) in v.iter().enumerate() {
-            self.sum[i] += x;
-            self.sum_sq[i] += x * x;
-            self.max_abs[i] = self.max_abs[i].max(x.abs());
-        }
+        self.0.add([pitch_deg, roll_deg]);
     }
 
     pub fn merge(&mut self, o: &TiltAcc) {
-        self.n += o.n;
-        for i in 0..2 {
-            self.sum[i] += o.sum[i];
-            self.sum_sq[i] += o.sum_sq[i];
-            self.max_abs[i] = self.max_abs[i].max(o.max_abs[i]);
-        }
+        self.0.merge(&o.0);
     }
 
     pub fn stats(&self) -> TiltStats {
-        let n = self.n.max(1) as f64;
-        let mean: [f64; 2] = std::array::from_fn(|i| self.sum[i] / n);
-        let std: [f64; 2] = std::array::from_fn(|i| (self.sum_sq[i] / n - mean[i] * mean[i]).max(0.0).sqrt());
-        let c = |a: [f64; 2]| PitchRoll { pitch_deg: round2(a[0]), roll_deg: round2(a[1]) };
-        TiltStats { samples: self.n, mean: c(mean), std: c(std), max_abs: c(self.max_abs) }
+        let c = |a: [f64; 2]| PitchRoll { pitch_deg: a[0], roll_deg: a[1] };
+        let [mean, std, max_abs] = self.0.moments();
+        TiltStats { samples: self.0.n, mean: c(mean), std: c(std), max_abs: c(max_abs) }
     }
 }
 
