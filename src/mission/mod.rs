@@ -1291,7 +1291,7 @@ impl Mission {
         let descending = !pause.paused && !blind_high;
         if descending {
             *setpoint_z_m = (*setpoint_z_m - cfg.landing_descent_mps * dt).max(floor);
-        } else if !was_paused {
+        } else if pause.paused && !was_paused {
             *setpoint_z_m = pause.hold_height_m(*setpoint_z_m, *last_z_m);
         }
         if low {
