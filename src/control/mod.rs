@@ -76,7 +76,7 @@ pub struct ControlConfig {
     pub latency_s: f64,
     /// The xy loop's output is multiplied by this in the approach and the landing: close
     /// to the pattern the estimate is at its best, and near the deck its downwash pushes
-    /// the UAV sideways (docs/simulation.md). Not everywhere: a stiff loop overshoots
+    /// the UAV sideways (docs/simulation-findings.md). Not everywhere: a stiff loop overshoots
     /// when it recovers from a blind spell.
     pub landing_xy_gain: f64,
     pub sticks: StickConfig,
@@ -86,7 +86,7 @@ impl Default for ControlConfig {
     fn default() -> Self {
         ControlConfig {
             // kdd: acceleration feedback, so an outside push (a spin-up, the deck's downwash)
-            // is resisted as it starts (docs/simulation.md).
+            // is resisted as it starts (docs/simulation-findings.md).
             xy: PidGains { kp: 9.0, ki: 1.5, kd: 4.5, kdd: 0.3, i_limit: 1.5, out_limit: 3.5, d_filter_s: 0.0 },
             z: PidGains { kp: 1100.0, ki: 0.0, kd: 450.0, kdd: 0.0, i_limit: 0.0, out_limit: 900.0, d_filter_s: 0.0 },
             yaw: PidGains { kp: 2.5, ki: 0.8, kd: 0.0, kdd: 0.0, i_limit: 1.2, out_limit: 2.5, d_filter_s: 0.0 },

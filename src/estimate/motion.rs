@@ -301,7 +301,7 @@ pub struct TurnRateFilter {
 impl TurnRateFilter {
     /// Gains per update (at ~250 Hz) at the configured pixel noise: the rate settles
     /// within ~0.2 s of a spin-up while the yaw estimate's noise (≈ 2° per frame) stays
-    /// out of the feed-forward (measured in docs/simulation.md: rotate and circle
+    /// out of the feed-forward (measured in docs/simulation-findings.md: rotate and circle
     /// tracking, and the noisy camera).
     const ALPHA: f64 = 0.12;
     const BETA: f64 = 0.006;
