@@ -21,6 +21,9 @@ use safety::STICK_PER_DEG;
 use thrust::{GroundEffectConfig, HoverThrust, HoverThrustConfig};
 
 pub const GRAVITY_MPS2: f64 = 9.81;
+/// The most a position step's thrust may be scaled by (below 1 it is the landing's thrust
+/// cut, above 1 a go-around stopping the descent).
+const MAX_THRUST_SCALE: f64 = 1.25;
 
 /// Stick scaling and sign of the autopilot's inputs.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -370,7 +373,7 @@ impl FlightController {
         let tilt_comp = 1.0 / (roll.cos() * pitch.cos()).max(0.8);
         // The thrust command is taken as proportional to thrust, as the tilt compensation does.
         let cushion = inp.skid_height_over_deck_m.map_or(1.0, |h| self.cfg.ground_effect.thrust_ratio(h));
-        let thrust = (t_h + z_cmd) * tilt_comp * thrust_scale.clamp(0.0, 1.0) / cushion;
+        let thrust = (t_h + z_cmd) * tilt_comp * thrust_scale.clamp(0.0, MAX_THRUST_SCALE) / cushion;
 
         // Keep the nose on the pattern: the wanted yaw is the bearing of P.
         let want = m.position_m.y.atan2(m.position_m.x);
@@ -489,6 +492,21 @@ mod tests {
     }
 
     /// A step holding a still `setpoint`, the UAV at `p` facing the pattern.
+    #[test]
+    fn a_thrust_scale_above_one_adds_thrust_up_to_its_cap() {
+        let thrust = |scale: f64| {
+            let mut inp = holding(Vector3::new(0.6, 0.0, 0.1), Vector3::new(0.6, 0.0, 0.1));
+            if let Flight::Position { thrust_scale, .. } = &mut inp.flight {
+                *thrust_scale = scale;
+            }
+            FlightController::new(ControlConfig::default()).step(&inp).thrust as f64
+        };
+        let normal = thrust(1.0);
+        assert!((thrust(1.2) / normal - 1.2).abs() < 0.01, "{} against {normal}", thrust(1.2));
+        assert_eq!(thrust(3.0), thrust(MAX_THRUST_SCALE));
+        assert!(thrust(0.5) < normal);
+    }
+
     fn holding(p: Vector3<f64>, setpoint: Vector3<f64>) -> ControlInput {
         ControlInput {
             motion: Some(state(p)),

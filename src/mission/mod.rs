@@ -406,7 +406,8 @@ pub enum Flight {
     /// Run the motor stop gesture.
     StopMotors,
     /// Position control on the setpoint moving at `velocity` and speeding up at
-    /// `acceleration` (fed forward); thrust scaled by `thrust_scale` (1 = normal).
+    /// `acceleration` (fed forward); thrust scaled by `thrust_scale` (1 = normal, below 1
+    /// the landing's thrust cut, above 1 a go-around's stop).
     Position { setpoint: Vector3<f64>, velocity: Vector3<f64>, acceleration: Vector3<f64>, thrust_scale: f64 },
     /// No position information: level attitude, hover thrust plus `thrust_offset`.
     Level { thrust_offset: f64 },
@@ -535,9 +536,12 @@ enum Phase {
     Tracking {
         ramp: SetpointRamp,
     },
+    /// `stop_until_s`: a go-around's stop of the descent, under way until then at the
+    /// latest.
     Approach {
         ramp: SetpointRamp,
         reached_since_s: Option<f64>,
+        stop_until_s: Option<f64>,
     },
     /// `setpoint_z_m` descends unless `pause` holds it; `last_z_m` is the last height seen
     /// (or held); the skids are low since `low_since_s` (and were once if `touched`); the
@@ -639,6 +643,10 @@ const LIFTOFF_STEPS: u32 = 3;
 const PAUSE_BLIND_S: f64 = 0.1;
 /// A go-around begun lower would not stop the landing's descent before the deck.
 const GO_AROUND_ABOVE_M: f64 = 0.06;
+/// A go-around stops the descent at this share of the thrust the position loop asks for
+/// (+20 %: about 2 m/s², 2 cm from 0.28 m/s), for at most `GO_AROUND_STOP_S`.
+const GO_AROUND_STOP_THRUST: f64 = 1.2;
+const GO_AROUND_STOP_S: f64 = 0.3;
 /// The drift is carried on at most this long (a longer view mostly adds the velocity's
 /// noise: the position loop acts on the drift meanwhile).
 const GO_AROUND_HORIZON_S: f64 = 0.25;
@@ -914,7 +922,7 @@ impl Mission {
     fn begin_approach(&mut self, inp: &MissionInput, reason: &str) -> Option<Transition> {
         let from = inp.position_m.unwrap_or(self.cfg.tracking_position());
         let ramp = self.ramp(from, self.cfg.approach_waypoint());
-        self.go(Phase::Approach { ramp, reached_since_s: None }, inp.now_s, reason)
+        self.go(Phase::Approach { ramp, reached_since_s: None, stop_until_s: None }, inp.now_s, reason)
     }
 
     /// One step of the state machine.
@@ -1229,8 +1237,19 @@ impl Mission {
     fn approach(&mut self, inp: &MissionInput, transition: &mut Option<Transition>) -> Flight {
         let (now, cfg) = (inp.now_s, self.cfg);
         let w = cfg.approach_waypoint();
-        let Phase::Approach { ramp, reached_since_s } = &mut self.phase else { unreachable!("called in approach") };
-        let flight = follow(ramp, now);
+        let Phase::Approach { ramp, reached_since_s, stop_until_s } = &mut self.phase else {
+            unreachable!("called in approach")
+        };
+        let mut flight = follow(ramp, now);
+        // A go-around stops the landing's descent with more thrust than the height loop
+        // alone gives (its damping stops 0.25 m/s in ~6 cm, most of the height there is).
+        let sinking = inp.velocity_mps.is_some_and(|v| v.z < 0.0);
+        match (*stop_until_s, &mut flight) {
+            (Some(until), Flight::Position { thrust_scale, .. }) if sinking && now < until => {
+                *thrust_scale = GO_AROUND_STOP_THRUST;
+            }
+            _ => *stop_until_s = None,
+        }
         if ramp.reached()
             && settled(reached_since_s, inp.position_m, w, cfg.reached_tolerance_m, cfg.approach_settle_s, now)
         {
@@ -1280,8 +1299,9 @@ impl Mission {
                 skid_height_m * 100.0
             );
             *transition = self.begin_approach(inp, &reason);
-            let Phase::Approach { ramp, .. } = &mut self.phase else { unreachable!("going around") };
-            return follow(ramp, now);
+            let Phase::Approach { stop_until_s, .. } = &mut self.phase else { unreachable!("going around") };
+            *stop_until_s = Some(now + GO_AROUND_STOP_S);
+            return self.approach(inp, transition);
         }
         let was_paused = pause.paused;
         *notice = pause.step(&cfg, offset_m, low, seen_lately, dt);
@@ -1851,6 +1871,41 @@ mod tests {
         t += 0.004;
         let out = m.step(&moving(t, skids(0.08, 0.03), outward));
         assert!(out.transition.is_none() && out.state == State::Landing);
+    }
+
+    #[test]
+    fn a_go_around_stops_the_descent_with_more_thrust_until_the_uav_climbs() {
+        let scale = |out: &MissionOutput| match out.flight {
+            Flight::Position { thrust_scale, .. } => thrust_scale,
+            f => panic!("{f:?}"),
+        };
+        let (sinking, climbing) = (Vector3::new(0.0, 0.3, -0.25), Vector3::new(0.0, 0.1, 0.02));
+        let mut m = Mission::new(cfg());
+        let pad = m.config().landing_position();
+        let at = pad + Vector3::new(0.0, 0.03, 0.08);
+        let mut t = fly_to_landing(&mut m);
+        t += 0.004;
+        let out = m.step(&moving(t, at, sinking));
+        assert_eq!(out.state, State::Approach, "{:?}", out.transition);
+        assert_eq!(scale(&out), GO_AROUND_STOP_THRUST, "the go-around's own step stops the descent");
+        t += 0.004;
+        assert_eq!(scale(&m.step(&moving(t, at, sinking))), GO_AROUND_STOP_THRUST);
+        // Climbing: the stop is over, and a sink after it is the height loop's again.
+        for v in [climbing, sinking] {
+            t += 0.004;
+            assert_eq!(scale(&m.step(&moving(t, at, v))), 1.0);
+        }
+        // Still sinking after GO_AROUND_STOP_S: the stop ends all the same.
+        let mut m = Mission::new(cfg());
+        let mut t = fly_to_landing(&mut m);
+        let start = t + 0.004;
+        let mut last = 0.0;
+        while t < start + GO_AROUND_STOP_S + 0.05 {
+            t += 0.004;
+            last = scale(&m.step(&moving(t, at, sinking)));
+            assert!(t >= start + GO_AROUND_STOP_S || last == GO_AROUND_STOP_THRUST, "at {:.3} s", t - start);
+        }
+        assert_eq!(last, 1.0);
     }
 
     #[test]

@@ -76,6 +76,9 @@ pub struct WorldScenario {
     pub model: super::truth::WorldModel,
     /// Parts of the realistic world held nominal (`[world.nominal]`, e.g. `camera = true`).
     pub nominal: super::truth::HeldNominal,
+    /// The realistic world's per-flight spread (`[world.spread]`, e.g. `focal = 0.04` for
+    /// a lens known to ±4 %); keys left out keep the realistic values.
+    pub spread: super::truth::Spread,
     /// Mean wind, m/s (direction drawn per flight).
     pub wind_mps: f64,
     /// Gust strength (1σ of an Ornstein–Uhlenbeck wind component), m/s.
@@ -126,6 +129,7 @@ impl Default for WorldScenario {
         WorldScenario {
             model: super::truth::WorldModel::Realistic,
             nominal: super::truth::HeldNominal::default(),
+            spread: super::truth::Spread::REALISTIC,
             wind_mps: 0.0,
             gust_mps: 0.05,
             battery_start: 1.0,
@@ -331,7 +335,7 @@ impl Scenario {
                 return Err(format!("{key} = {v} is outside {lo}..{hi}"));
             }
         }
-        Ok(())
+        self.world.spread.validate()
     }
 }
 
@@ -351,6 +355,32 @@ mod tests {
         assert_eq!(s.carrier.motion, Motion::Circle);
         assert_eq!(s.carrier.diameter_m, 2.5);
         assert_eq!(s.name, "empty");
+    }
+
+    #[test]
+    fn a_spread_key_overrides_one_tolerance_and_the_others_stay_realistic() {
+        let s = Scenario::parse("[world.spread]\nfocal = 0.04\nmass_kg = [0.6, 0.9]\n", "s.toml").unwrap();
+        let realistic = super::super::truth::Spread::REALISTIC;
+        assert_eq!(s.world.spread.focal, 0.04);
+        assert_eq!(s.world.spread.mass_kg, (0.6, 0.9));
+        assert_eq!(s.world.spread.k1, realistic.k1);
+        assert_eq!(Scenario::parse("", "e.toml").unwrap().world.spread, realistic);
+    }
+
+    #[test]
+    fn a_spread_without_a_distribution_is_rejected_by_name() {
+        for (text, key) in [
+            ("focal = -0.01", "world.spread.focal"),
+            ("mass_kg = [0.9, 0.6]", "world.spread.mass_kg"),
+            ("k1 = [0.0, -0.1]", "world.spread.k1"),
+            ("battery_soc = [0.0, 1.0]", "world.spread.battery_soc"),
+            ("trim_deg = nan", "world.spread.trim_deg"),
+        ] {
+            let e = Scenario::parse(&format!("[world.spread]\n{text}\n"), "s.toml").unwrap_err().to_string();
+            assert!(e.contains(key), "{text}: {e}");
+        }
+        let e = Scenario::parse("[world.spread]\nfocus = 0.1\n", "s.toml").unwrap_err().to_string();
+        assert!(e.contains("focus"), "{e}");
     }
 
     #[test]

@@ -71,8 +71,11 @@ impl Default for Nominal {
     }
 }
 
-/// Tolerances and flight-to-flight variation. Ranges are uniform unless named σ.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Tolerances and flight-to-flight variation (`[world.spread]`, each key defaulting to
+/// the realistic world's). Half-widths and `(low, high)` ranges are uniform unless named
+/// σ; relative ones are fractions of the nominal value.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct Spread {
     pub start_offset_m: f64,
     pub start_yaw_deg: f64,
@@ -107,6 +110,12 @@ pub struct Spread {
     pub command_jitter_ms: f64,
 }
 
+impl Default for Spread {
+    fn default() -> Self {
+        Spread::REALISTIC
+    }
+}
+
 impl Spread {
     /// The realistic world's spread.
     pub const REALISTIC: Spread = Spread {
@@ -134,6 +143,49 @@ impl Spread {
         command_latency_ms: (5.0, 10.0),
         command_jitter_ms: 2.0,
     };
+
+    /// Each half-width within its bound and each `(low, high)` range ordered and within
+    /// its bounds, so every draw has a distribution to come from.
+    pub fn validate(&self) -> Result<(), String> {
+        let halves = [
+            ("start_offset_m", self.start_offset_m, 1.0),
+            ("start_yaw_deg", self.start_yaw_deg, 180.0),
+            ("carrier_speed_factor", self.carrier_speed_factor, 0.9),
+            ("carrier_wander", self.carrier_wander, 0.5),
+            ("attitude_tau", self.attitude_tau, 0.9),
+            ("attitude_gain", self.attitude_gain, 0.9),
+            ("trim_deg", self.trim_deg, 20.0),
+            ("imu_bias_deg", self.imu_bias_deg, 10.0),
+            ("focal", self.focal, 0.5),
+            ("principal_px", self.principal_px, 200.0),
+            ("led_mm", self.led_mm, 20.0),
+            ("camera_offset_side_m", self.camera_offset_side_m, 0.1),
+            ("servo_offset_deg", self.servo_offset_deg, 30.0),
+            ("command_jitter_ms", self.command_jitter_ms, 50.0),
+        ];
+        for (key, v, hi) in halves {
+            if !(v.is_finite() && (0.0..=hi).contains(&v)) {
+                return Err(format!("world.spread.{key} = {v} is outside 0..{hi}"));
+            }
+        }
+        let ranges = [
+            ("battery_soc", self.battery_soc, 0.05, 1.0),
+            ("mass_kg", self.mass_kg, 0.1, 3.0),
+            ("heading_drift_dps", self.heading_drift_dps, 0.0, 20.0),
+            ("k1", (self.k1.0 - self.k1.1, self.k1.0 + self.k1.1), -0.5, 0.5),
+            ("camera_offset_m", self.camera_offset_m, 0.0, 0.2),
+            ("servo_dead_band_deg", self.servo_dead_band_deg, 0.0, 20.0),
+            ("pixel_noise_factor", self.pixel_noise_factor, 0.0, 20.0),
+            ("pixel_lock_px", self.pixel_lock_px, 0.0, 8.0),
+            ("command_latency_ms", self.command_latency_ms, 0.0, 200.0),
+        ];
+        for (key, (a, b), lo, hi) in ranges {
+            if !(a.is_finite() && b.is_finite() && lo <= a && a <= b && b <= hi) {
+                return Err(format!("world.spread.{key} = [{a}, {b}] is not an ordered range within {lo}..{hi}"));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// `[world.nominal]`: parts of the realistic world held at their nominal values (each
@@ -269,7 +321,7 @@ impl FlightTruth {
         }
         // Every value is drawn, held or not, so that holding one part nominal leaves the
         // others' draws (and so the rest of the flight's world) as they were.
-        let s = Spread::REALISTIC;
+        let s = scenario.world.spread;
         let mut sym = |half: f64| rng.random_range(-half..=half);
         let offset = Vector2::new(sym(s.start_offset_m), sym(s.start_offset_m));
         let yaw = sym(s.start_yaw_deg).to_radians();
@@ -287,7 +339,9 @@ impl FlightTruth {
         let soc = (scenario.world.battery_start >= 1.0).then(|| rng.random_range(s.battery_soc.0..=s.battery_soc.1));
         let mass = (scenario.world.mass_kg <= 0.0).then(|| rng.random_range(s.mass_kg.0..=s.mass_kg.1));
         let bias = Normal::new(0.0, s.imu_bias_deg.to_radians()).expect("σ > 0");
-        let imu_bias = (bias.sample(rng).clamp(-0.02, 0.02), bias.sample(rng).clamp(-0.02, 0.02));
+        // Clipped at 2.3 σ (1.15° at the realistic σ of 0.5°).
+        let clip = 0.02 * s.imu_bias_deg / Spread::REALISTIC.imu_bias_deg;
+        let imu_bias = (bias.sample(rng).clamp(-clip, clip), bias.sample(rng).clamp(-clip, clip));
         let drift = rng.random_range(s.heading_drift_dps.0..=s.heading_drift_dps.1).to_radians();
         let drift = if rng.random_bool(0.5) { drift } else { -drift };
         let ahead = rng.random_range(s.camera_offset_m.0..=s.camera_offset_m.1);
@@ -373,6 +427,24 @@ mod tests {
             assert!((-0.1..=0.0).contains(&t.camera.k1));
             assert!(t.heading_drift_rps.abs() >= 0.1f64.to_radians());
         }
+    }
+
+    #[test]
+    fn the_lens_is_drawn_from_the_scenario_spread() {
+        let focal_factors = |spread: Spread| {
+            let mut s = Scenario::default();
+            s.world.spread = spread;
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+            (0..200)
+                .map(|_| FlightTruth::draw(&s, &Nominal::default(), QuadParams::default(), &mut rng))
+                .map(|t| (t.camera.focal_px * PAPER_RHO_RAD_PER_PX, t.camera.k1))
+                .collect::<Vec<_>>()
+        };
+        let wide = focal_factors(Spread { focal: 0.10, k1: (-0.2, 0.1), ..Spread::REALISTIC });
+        assert!(wide.iter().all(|(f, k1)| (0.9..=1.1).contains(f) && (-0.3..=-0.1).contains(k1)));
+        assert!(wide.iter().filter(|(f, _)| (f - 1.0).abs() > 0.05).count() > 50);
+        let exact = focal_factors(Spread { focal: 0.0, k1: (0.0, 0.0), ..Spread::REALISTIC });
+        assert!(exact.iter().all(|&(f, k1)| (f - 1.0).abs() < 1e-12 && k1 == 0.0));
     }
 
     #[test]
