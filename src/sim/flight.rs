@@ -22,6 +22,9 @@ use crate::mission::{State, Transition};
 
 /// The IMU_CALCDATA frame needs ~18 ms on the wire at 57600 baud.
 const TELEMETRY_DELAY_S: f64 = 0.02;
+/// Motors still running this long after the skids came to the deck count as left running
+/// (a landing stops them within about a second).
+const LEFT_RUNNING_AFTER_S: f64 = 5.0;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct FlightOptions {
@@ -72,7 +75,7 @@ pub struct LogRow {
     pub tilt_rad: f64,
 }
 
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct FlightResult {
     pub seed: u64,
     pub success: bool,
@@ -106,12 +109,13 @@ pub struct FlightResult {
 /// the thrust is cut only with the skids on a surface.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
 pub struct SafetyAudit {
-    /// The motors stopped while the skids were clear of every surface.
+    /// The motors stopped while the skids were clear of every surface (not by the world's
+    /// crash model after a crash).
     pub motor_stops_in_air: u32,
     /// Physics steps in the air with a serial thrust below half of what hovers.
     pub thrust_cut_steps_in_air: u32,
-    /// The flight ended with the motors running on the deck and no one told (the state is
-    /// not manual).
+    /// The flight ended with the motors running on the deck for more than 5 s and no one
+    /// told (the state is not manual).
     pub motors_left_running_on_deck: bool,
 }
 
@@ -130,7 +134,8 @@ fn audit(world: &World, devices: &super::world::Devices, motors_were_on: &mut bo
     let mut core = devices.autopilot.lock().unwrap_or_else(|e| e.into_inner());
     let sticks = core.effective_sticks(world.now_s);
     let airborne = world.airborne(AIRBORNE_MARGIN_M);
-    if airborne && *motors_were_on && !sticks.motors_on {
+    // A stop after a crash is the world's (its crash model), not the stack's.
+    if airborne && *motors_were_on && !sticks.motors_on && !world.crashed() {
         audit.motor_stops_in_air += 1;
     }
     if airborne && sticks.motors_on && sticks.serial_thrust && (sticks.thrust as f64) < 0.5 * world.quad.hover_stick() {
@@ -231,25 +236,7 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
     let mut pending: std::collections::VecDeque<(f64, ToControl)> = opts.requests.iter().cloned().collect();
     pending.make_contiguous().sort_by(|a, b| a.0.total_cmp(&b.0));
 
-    let mut result = FlightResult {
-        seed,
-        success: false,
-        failure: None,
-        control: PhaseAccs::default(),
-        control_as_estimated: PhaseAccs::default(),
-        commanded_tilt: PhaseTilts::default(),
-        estimation: PhaseAccs::default(),
-        touchdown: None,
-        contacts: Vec::new(),
-        sim_time_s: 0.0,
-        transitions: Vec::new(),
-        log: Vec::new(),
-        final_command: None,
-        safety: SafetyAudit::default(),
-        restarts: 0,
-        refusals: Vec::new(),
-        notices: Vec::new(),
-    };
+    let mut result = FlightResult { seed, ..FlightResult::default() };
     let poll_every = (1.0 / cfg.camera.rate_hz / PHYSICS_DT_S).round().max(1.0) as u64;
     let cmd_every = (1.0 / link.command_rate_hz / PHYSICS_DT_S).round() as u64;
     let mut tick: u64 = 0;
@@ -469,8 +456,13 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
     let core = devices.autopilot.lock().unwrap_or_else(|e| e.into_inner());
     result.final_command = core.last_command();
     let last_state = result.transitions.last().map(|t| t.to);
-    result.safety.motors_left_running_on_deck =
-        core.motors_on() && world.on_deck() && last_state != Some(State::Manual);
+    // Running on for a while after the skids came to the deck: a landing still stopping its
+    // motors when the flight's time ran out is not left running.
+    let on_deck_for_s = world.contacts.last().map_or(0.0, |c| world.now_s - c.t_s);
+    result.safety.motors_left_running_on_deck = core.motors_on()
+        && world.on_deck()
+        && on_deck_for_s > LEFT_RUNNING_AFTER_S
+        && last_state != Some(State::Manual);
     result
 }
 

@@ -36,6 +36,25 @@ pub struct XyCm {
     pub y_cm: f64,
 }
 
+/// The no-drop rule as the world judged it (`FlightResult::safety`), in flights.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct NoDropAudit {
+    /// Flights whose motors stopped with the skids clear of every surface.
+    pub motor_stops_in_air: usize,
+    /// Flights with a serial thrust below half of hover in the air.
+    pub thrust_cuts_in_air: usize,
+    /// Flights that ended with the motors running on the deck, unannounced.
+    pub motors_left_running_on_deck: usize,
+}
+
+impl NoDropAudit {
+    fn add(&mut self, a: &super::flight::SafetyAudit) {
+        self.motor_stops_in_air += usize::from(a.motor_stops_in_air > 0);
+        self.thrust_cuts_in_air += usize::from(a.thrust_cut_steps_in_air > 0);
+        self.motors_left_running_on_deck += usize::from(a.motors_left_running_on_deck);
+    }
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct FailureRecord {
     pub flight: usize,
@@ -64,6 +83,8 @@ pub struct Summary {
     /// errors above.
     pub commanded_tilt: std::collections::BTreeMap<String, TiltStats>,
     pub touchdown: TouchdownStats,
+    /// Whether anything dropped the vehicle (motors stopped or thrust cut in the air).
+    pub no_drop: NoDropAudit,
     pub failures: Vec<FailureRecord>,
 }
 
@@ -104,7 +125,9 @@ pub fn summarise(scenario: &Scenario, cfg: &Config, results: &[FlightResult], wa
     let mut max_radial: f64 = 0.0;
     let mut vz_sum = 0.0;
     let mut failures = Vec::new();
+    let mut no_drop = NoDropAudit::default();
     for (i, r) in results.iter().enumerate() {
+        no_drop.add(&r.safety);
         control.merge(&r.control);
         as_estimated.merge(&r.control_as_estimated);
         estimation.merge(&r.estimation);
@@ -141,6 +164,7 @@ pub fn summarise(scenario: &Scenario, cfg: &Config, results: &[FlightResult], wa
             max_radial_cm: (max_radial * 100.0).round() / 100.0,
             mean_vertical_speed_mps: vz_sum / t.samples.max(1) as f64,
         },
+        no_drop,
         failures,
     }
 }
@@ -226,6 +250,12 @@ pub fn table(s: &Summary) -> String {
         s.wall_time_s,
         s.sim_time_s / s.wall_time_s.max(1e-9)
     );
+    let d = &s.no_drop;
+    let _ = writeln!(
+        out,
+        "no-drop audit, flights: motors stopped in the air {}, thrust cut in the air {}, motors left running on the deck {}",
+        d.motor_stops_in_air, d.thrust_cuts_in_air, d.motors_left_running_on_deck
+    );
     let mut reasons: std::collections::BTreeMap<String, usize> = Default::default();
     for f in &s.failures {
         *reasons.entry(format!("{}: {}", f.phase, f.reason)).or_default() += 1;
@@ -234,4 +264,29 @@ pub fn table(s: &Summary) -> String {
         let _ = writeln!(out, "  {n} × {r}");
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::flight::SafetyAudit;
+
+    #[test]
+    fn the_summary_counts_the_flights_that_broke_the_no_drop_rule() {
+        let flight = |safety: SafetyAudit| FlightResult { success: true, safety, ..FlightResult::default() };
+        let results = [
+            flight(SafetyAudit::default()),
+            flight(SafetyAudit { motor_stops_in_air: 2, thrust_cut_steps_in_air: 40, ..SafetyAudit::default() }),
+            flight(SafetyAudit { thrust_cut_steps_in_air: 1, ..SafetyAudit::default() }),
+            flight(SafetyAudit { motors_left_running_on_deck: true, ..SafetyAudit::default() }),
+        ];
+        let s = summarise(&Scenario::default(), &Config::default(), &results, 1.0);
+        assert_eq!(
+            s.no_drop,
+            NoDropAudit { motor_stops_in_air: 1, thrust_cuts_in_air: 2, motors_left_running_on_deck: 1 }
+        );
+        assert!(table(&s).contains(
+            "no-drop audit, flights: motors stopped in the air 1, thrust cut in the air 2, motors left running on the deck 1"
+        ));
+    }
 }

@@ -545,6 +545,12 @@ impl World {
         })
     }
 
+    /// The last contact was a crash: on the floor beside the carrier, or tipped over. The
+    /// world stops the motors 0.2 s after it.
+    pub fn crashed(&self) -> bool {
+        self.contacts.last().is_some_and(|c| !c.on_deck || c.tilt_rad > 0.5)
+    }
+
     fn check_contact(&mut self, now: f64) {
         // No skid end reaches below the camera by more than the skid's diagonal: high
         // above the deck (the highest surface) there is nothing to check.
@@ -644,9 +650,7 @@ impl World {
             return;
         }
         // A crash on the ground stops the motors (the UAV has tipped over).
-        if self.contacts.last().is_some_and(|c| !c.on_deck || c.tilt_rad > 0.5)
-            && now - self.contacts.last().map_or(now, |c| c.t_s) > 0.2
-        {
+        if self.crashed() && now - self.contacts.last().map_or(now, |c| c.t_s) > 0.2 {
             core.force_motors_off();
         }
     }
