@@ -545,7 +545,9 @@ enum Phase {
     },
     /// `setpoint_z_m` descends unless `pause` holds it; `last_z_m` is the last height seen
     /// (or held); the skids are low since `low_since_s` (and were once if `touched`); the
-    /// thrust cut starts at `cut_started_s` and stands at `thrust_scale`.
+    /// thrust cut starts at `cut_started_s` and stands at `thrust_scale`. The UAV has sat
+    /// still at the bottom of the descent since `still_since_s`; once found resting there,
+    /// the deck is taken `deck_offset_m` above where the estimate puts it.
     Landing {
         setpoint_z_m: f64,
         pause: DescentPause,
@@ -554,6 +556,8 @@ enum Phase {
         touched: bool,
         cut_started_s: Option<f64>,
         thrust_scale: f64,
+        still_since_s: Option<f64>,
+        deck_offset_m: Option<f64>,
     },
     Landed,
     /// Lost in `from` at `since_s` (when the pattern was last seen); `retries` climbs so far.
@@ -647,6 +651,10 @@ const GO_AROUND_ABOVE_M: f64 = 0.06;
 /// (+20 %: about 2 m/s², 2 cm from 0.28 m/s), for at most `GO_AROUND_STOP_S`.
 const GO_AROUND_STOP_THRUST: f64 = 1.2;
 const GO_AROUND_STOP_S: f64 = 0.3;
+/// The land detector: the vertical speed below which the UAV is still, and how long it
+/// must stay so at the bottom of the descent (ArduPilot's land detector waits 1 s too).
+const RESTING_SPEED_MPS: f64 = 0.05;
+const RESTING_S: f64 = 1.0;
 /// The drift is carried on at most this long (a longer view mostly adds the velocity's
 /// noise: the position loop acts on the drift meanwhile).
 const GO_AROUND_HORIZON_S: f64 = 0.25;
@@ -737,6 +745,8 @@ fn landing_from(z_m: f64) -> Phase {
         touched: false,
         cut_started_s: None,
         thrust_scale: 1.0,
+        still_since_s: None,
+        deck_offset_m: None,
     }
 }
 
@@ -1269,13 +1279,43 @@ impl Mission {
         let pad = cfg.landing_position();
         let floor = pad.z - cfg.landing_overshoot_m;
         let seen_lately = self.last_seen_s.is_some_and(|t| now - t <= PAUSE_BLIND_S);
-        let Phase::Landing { setpoint_z_m, pause, last_z_m, low_since_s, touched, cut_started_s, thrust_scale } =
-            &mut self.phase
+        let Phase::Landing {
+            setpoint_z_m,
+            pause,
+            last_z_m,
+            low_since_s,
+            touched,
+            cut_started_s,
+            thrust_scale,
+            still_since_s,
+            deck_offset_m,
+        } = &mut self.phase
         else {
             unreachable!("called in landing")
         };
         *last_z_m = inp.position_m.map_or(*last_z_m, |p| p.z);
-        let skid_height_m = cfg.skid_height_m(*last_z_m);
+        let estimated_skid_height_m = cfg.skid_height_m(*last_z_m);
+        // Resting on the deck, as a land detector sees it: the descent has gone as far as it
+        // goes, and the UAV, pushed down by the height loop, has stopped moving vertically
+        // near the deck. A height estimate biased high (a lens a few per cent off) would
+        // otherwise never come below the thrust-cut height, and the motors would run on
+        // with the vehicle sitting on the deck.
+        let still = deck_offset_m.is_none()
+            && inp.velocity_mps.is_some_and(|v| v.z.abs() < RESTING_SPEED_MPS)
+            && *setpoint_z_m <= floor
+            && estimated_skid_height_m < cfg.blind_landing_below_m;
+        let mut rested = None;
+        if !still {
+            *still_since_s = None;
+        } else if now - *still_since_s.get_or_insert(now) >= RESTING_S {
+            *deck_offset_m = Some(estimated_skid_height_m.max(0.0));
+            *touched = true;
+            rested = Some(format!(
+                "landing: resting with the skids estimated {:.1} cm above the deck; the deck is taken as there",
+                estimated_skid_height_m * 100.0
+            ));
+        }
+        let skid_height_m = estimated_skid_height_m - deck_offset_m.unwrap_or(0.0);
         let low = skid_height_m < cfg.thrust_cut_below_m;
         let offset_m = inp.position_m.map(|p| (p.xy() - pad.xy()).norm());
         // Where the descent would put the skids on the deck.
@@ -1305,6 +1345,9 @@ impl Mission {
         }
         let was_paused = pause.paused;
         *notice = pause.step(&cfg, offset_m, low, seen_lately, dt);
+        if let Some(rested) = rested {
+            *notice = Some(notice.take().map_or(rested.clone(), |n| format!("{n}; {rested}")));
+        }
         // Unseen above the blind-landing height, the descent waits for the pattern: carried
         // on through the coast it brought the lost hold that follows down to the deck.
         let blind_high = inp.position_m.is_none() && skid_height_m >= cfg.blind_landing_below_m;
@@ -1871,6 +1914,40 @@ mod tests {
         t += 0.004;
         let out = m.step(&moving(t, skids(0.08, 0.03), outward));
         assert!(out.transition.is_none() && out.state == State::Landing);
+    }
+
+    #[test]
+    fn a_uav_resting_on_the_deck_with_its_height_estimated_high_is_found_there_and_lands() {
+        // The skids sit on the deck, estimated 4 cm up (above the 3 cm thrust cut).
+        let rest = |velocity_z: f64, off_m: f64, for_s: f64| {
+            let mut m = Mission::new(cfg());
+            let pad = m.config().landing_position();
+            let mut t = fly_to_landing(&mut m);
+            let mut notices = Vec::new();
+            let start = t;
+            while t < start + for_s && m.state() == State::Landing {
+                t += 0.004;
+                let out = m.step(&moving(t, pad + Vector3::new(0.0, off_m, 0.04), Vector3::new(0.0, 0.0, velocity_z)));
+                notices.extend(out.notice);
+                if matches!(out.flight, Flight::StopMotors) {
+                    return (Some(t - start), notices);
+                }
+            }
+            (None, notices)
+        };
+        let (stopped, notices) = rest(0.0, 0.0, 5.0);
+        let stopped = stopped.expect("the thrust is cut and the motors stopped");
+        // The descent takes 0.5 s to its floor (12 cm at 0.25 m/s), then 1 s still.
+        assert!((1.5..3.0).contains(&stopped), "motors off {stopped:.2} s into the landing");
+        assert!(
+            notices.iter().any(|n| n.contains("resting with the skids estimated 4.0 cm above the deck")),
+            "{notices:?}"
+        );
+        // Still moving down: not resting.
+        assert_eq!(rest(-0.1, 0.0, 5.0).0, None);
+        // Held by a pause 6 cm off the centre (at most 3 s), the descent is not at its floor.
+        let (stopped, notices) = rest(0.0, 0.06, 2.5);
+        assert!(stopped.is_none() && !notices.iter().any(|n| n.contains("resting")), "{notices:?}");
     }
 
     #[test]
