@@ -655,6 +655,10 @@ const GO_AROUND_STOP_S: f64 = 0.3;
 /// must stay so at the bottom of the descent (ArduPilot's land detector waits 1 s too).
 const RESTING_SPEED_MPS: f64 = 0.05;
 const RESTING_S: f64 = 1.0;
+/// ...and how high the resting skids may be estimated: the height bias of a lens and LEDs
+/// twice as far off as the simulated world's tolerances is 3.5–4.5 cm. Any higher and the
+/// vehicle is taken as hovering, where a cut would drop it.
+const RESTING_BELOW_M: f64 = 0.06;
 /// The drift is carried on at most this long (a longer view mostly adds the velocity's
 /// noise: the position loop acts on the drift meanwhile).
 const GO_AROUND_HORIZON_S: f64 = 0.25;
@@ -1303,7 +1307,7 @@ impl Mission {
         let still = deck_offset_m.is_none()
             && inp.velocity_mps.is_some_and(|v| v.z.abs() < RESTING_SPEED_MPS)
             && *setpoint_z_m <= floor
-            && estimated_skid_height_m < cfg.blind_landing_below_m;
+            && estimated_skid_height_m < RESTING_BELOW_M;
         let mut rested = None;
         if !still {
             *still_since_s = None;
@@ -1918,8 +1922,8 @@ mod tests {
 
     #[test]
     fn a_uav_resting_on_the_deck_with_its_height_estimated_high_is_found_there_and_lands() {
-        // The skids sit on the deck, estimated 4 cm up (above the 3 cm thrust cut).
-        let rest = |velocity_z: f64, off_m: f64, for_s: f64| {
+        // The skids sit on the deck, estimated `height_m` up (above the 3 cm thrust cut).
+        let rest = |velocity_z: f64, off_m: f64, for_s: f64, height_m: f64| {
             let mut m = Mission::new(cfg());
             let pad = m.config().landing_position();
             let mut t = fly_to_landing(&mut m);
@@ -1927,7 +1931,8 @@ mod tests {
             let start = t;
             while t < start + for_s && m.state() == State::Landing {
                 t += 0.004;
-                let out = m.step(&moving(t, pad + Vector3::new(0.0, off_m, 0.04), Vector3::new(0.0, 0.0, velocity_z)));
+                let out =
+                    m.step(&moving(t, pad + Vector3::new(0.0, off_m, height_m), Vector3::new(0.0, 0.0, velocity_z)));
                 notices.extend(out.notice);
                 if matches!(out.flight, Flight::StopMotors) {
                     return (Some(t - start), notices);
@@ -1935,7 +1940,7 @@ mod tests {
             }
             (None, notices)
         };
-        let (stopped, notices) = rest(0.0, 0.0, 5.0);
+        let (stopped, notices) = rest(0.0, 0.0, 5.0, 0.04);
         let stopped = stopped.expect("the thrust is cut and the motors stopped");
         // The descent takes 0.5 s to its floor (12 cm at 0.25 m/s), then 1 s still.
         assert!((1.5..3.0).contains(&stopped), "motors off {stopped:.2} s into the landing");
@@ -1944,9 +1949,11 @@ mod tests {
             "{notices:?}"
         );
         // Still moving down: not resting.
-        assert_eq!(rest(-0.1, 0.0, 5.0).0, None);
+        assert_eq!(rest(-0.1, 0.0, 5.0, 0.04).0, None);
+        // Still 7 cm up: hovering, not resting (a cut there would drop it).
+        assert_eq!(rest(0.0, 0.0, 5.0, 0.07).0, None);
         // Held by a pause 6 cm off the centre (at most 3 s), the descent is not at its floor.
-        let (stopped, notices) = rest(0.0, 0.06, 2.5);
+        let (stopped, notices) = rest(0.0, 0.06, 2.5, 0.04);
         assert!(stopped.is_none() && !notices.iter().any(|n| n.contains("resting")), "{notices:?}");
     }
 
