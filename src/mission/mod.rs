@@ -754,6 +754,14 @@ fn landing_from(z_m: f64) -> Phase {
     }
 }
 
+/// Adds `message` to the step's notice, after any notice already given in the step.
+fn tell_too(notice: &mut Option<String>, message: String) {
+    *notice = Some(match notice.take() {
+        Some(earlier) => format!("{earlier}; {message}"),
+        None => message,
+    });
+}
+
 /// Position control along a ramp at `now_s`.
 fn follow(ramp: &mut SetpointRamp, now_s: f64) -> Flight {
     let setpoint = ramp.step(now_s);
@@ -1350,7 +1358,7 @@ impl Mission {
         let was_paused = pause.paused;
         *notice = pause.step(&cfg, offset_m, low, seen_lately, dt);
         if let Some(rested) = rested {
-            *notice = Some(notice.take().map_or(rested.clone(), |n| format!("{n}; {rested}")));
+            tell_too(notice, rested);
         }
         // Unseen above the blind-landing height, the descent waits for the pattern: carried
         // on through the coast it brought the lost hold that follows down to the deck.
@@ -1374,10 +1382,7 @@ impl Mission {
                 let withdrawn =
                     format!("landing: thrust cut withdrawn, the skids {:.1} cm above the deck", skid_height_m * 100.0);
                 // A pause that begins in the same step is told too.
-                *notice = Some(match notice.take() {
-                    Some(paused) => format!("{paused}; {withdrawn}"),
-                    None => withdrawn,
-                });
+                tell_too(notice, withdrawn);
             }
         }
         if let Some(t0) = *cut_started_s {
