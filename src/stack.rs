@@ -406,7 +406,10 @@ impl FlightStack {
             state: out.state,
             transition: out.transition,
             refused: out.refused,
-            notice: out.notice,
+            notice: match (out.notice, self.controller.take_notice()) {
+                (Some(m), Some(c)) => Some(format!("{m}; {c}")),
+                (m, c) => m.or(c),
+            },
             estimate,
             motion,
             setpoint,

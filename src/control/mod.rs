@@ -3,6 +3,7 @@
 //! pan/tilt loop and the one safety clamp. (The setpoint ramps belong to the mission,
 //! which plans the path; the controllers only follow it.)
 
+pub mod limit_cycle;
 pub mod pan_tilt;
 pub mod pid;
 pub mod safety;
@@ -16,6 +17,7 @@ use crate::estimate::geometry::wrap_angle;
 use crate::estimate::motion::{frame_acceleration, MotionState};
 use crate::invalid::{require_within, InvalidValue};
 use crate::mission::Flight;
+use limit_cycle::LimitCycleGuard;
 use pid::{Pid, PidGains};
 use safety::STICK_PER_DEG;
 use thrust::{GroundEffectConfig, HoverThrust, HoverThrustConfig};
@@ -82,6 +84,9 @@ pub struct ControlConfig {
     /// the UAV sideways (docs/simulation-findings.md). Not everywhere: a stiff loop overshoots
     /// when it recovers from a blind spell.
     pub landing_xy_gain: f64,
+    /// Lower the xy loop's gain while its tilt command swings between its limits (a
+    /// vehicle whose attitude loop is slower than the gains were set for; `limit_cycle`).
+    pub limit_cycle_guard: bool,
     pub sticks: StickConfig,
 }
 
@@ -99,6 +104,7 @@ impl Default for ControlConfig {
             takeoff_boost: 150.0,
             latency_s: 0.02,
             landing_xy_gain: 1.5,
+            limit_cycle_guard: true,
             sticks: StickConfig::default(),
         }
     }
@@ -118,6 +124,8 @@ impl ControlConfig {
             ground_effect: GroundEffectConfig::OFF,
             // The paper's PIDs have one set of gains for every phase.
             landing_xy_gain: 1.0,
+            // Its differenced derivative swings the output between the limits on noise.
+            limit_cycle_guard: false,
             ..d
         }
     }
@@ -175,6 +183,9 @@ pub struct FlightController {
     liftoff_thrust: Option<f64>,
     /// Holding level without the pattern, on the autopilot's height rate.
     blind_hold: Option<BlindHold>,
+    limit_cycle: LimitCycleGuard,
+    /// A word for the operator from the last step (a lowered gain).
+    notice: Option<String>,
 }
 
 /// What a blind hold keeps of the autopilot's height rate.
@@ -199,6 +210,8 @@ impl FlightController {
             hover: HoverThrust::new(cfg.hover),
             liftoff_thrust: None,
             blind_hold: None,
+            limit_cycle: LimitCycleGuard::default(),
+            notice: None,
             cfg,
         }
     }
@@ -226,6 +239,12 @@ impl FlightController {
         self.hover = HoverThrust::new(self.cfg.hover);
         self.liftoff_thrust = None;
         self.blind_hold = None;
+        self.limit_cycle = LimitCycleGuard::default();
+    }
+
+    /// The controller's word to the operator since the last call, if any.
+    pub fn take_notice(&mut self) -> Option<String> {
+        self.notice.take()
     }
 
     fn sticks(&self, pitch_deg: f64, roll_deg: f64, yaw_dps: f64, thrust: f64) -> CtrlInput {
@@ -341,12 +360,14 @@ impl FlightController {
         self.pid_x.hold_integral = moving;
         self.pid_y.hold_integral = moving;
         let (gain, limit) = (inp.xy_gain, self.cfg.xy.out_limit);
-        let feedback = |out: f64| (gain * out).clamp(-limit, limit);
-        let mut a = Vector3::new(
-            feedback(self.pid_x.step(e.x, rate(0), now)),
-            feedback(self.pid_y.step(e.y, rate(1), now)),
-            0.0,
-        );
+        // The guard sees the command at the configured gain: a limit cycle that a lowered
+        // gain has not yet stopped still drives the PIDs to their limits.
+        let configured = [gain * self.pid_x.step(e.x, rate(0), now), gain * self.pid_y.step(e.y, rate(1), now)];
+        if self.cfg.limit_cycle_guard {
+            self.notice = self.limit_cycle.observe(now, configured, limit).or(self.notice.take());
+        }
+        let feedback = |out: f64| (self.limit_cycle.modifier() * out).clamp(-limit, limit);
+        let mut a = Vector3::new(feedback(configured[0]), feedback(configured[1]), 0.0);
         if ff {
             // The setpoint's own acceleration, and what the turning, moving carrier takes away:
             // the frame's accelerations where the UAV is, with the Coriolis term on the
@@ -492,6 +513,41 @@ mod tests {
     }
 
     /// A step holding a still `setpoint`, the UAV at `p` facing the pattern.
+    #[test]
+    fn a_lateral_limit_cycle_lowers_the_gain_with_a_notice_unless_the_guard_is_off() {
+        let setpoint = Vector3::new(0.6, 0.0, 0.3);
+        // Two seconds of the UAV thrown from side to side, 45 cm each way, at 2 Hz: the
+        // roll command slams between its limits.
+        let swing = |c: &mut FlightController| {
+            let mut told = Vec::new();
+            for i in 0..500 {
+                let side = if (i / 62) % 2 == 0 { 0.45 } else { -0.45 };
+                let inp = ControlInput { now_s: i as f64 * 0.004, ..holding(setpoint + Vector3::y() * side, setpoint) };
+                c.step(&inp);
+                told.extend(c.take_notice());
+            }
+            told
+        };
+        // Then 10 cm off to the side, short of the limits.
+        let roll_after = |c: &mut FlightController| {
+            let inp = ControlInput { now_s: 2.0, ..holding(setpoint + Vector3::y() * 0.1, setpoint) };
+            c.step(&inp).roll
+        };
+        let full = roll_after(&mut FlightController::new(ControlConfig::default()));
+
+        let mut guarded = FlightController::new(ControlConfig::default());
+        let told = swing(&mut guarded);
+        assert!(!told.is_empty() && told[0].contains("lateral gain lowered to 75 %"), "{told:?}");
+        let lowered = roll_after(&mut guarded);
+        assert!(lowered.abs() < full.abs() * 3 / 4 + 10 && lowered.abs() > full.abs() / 2 - 10, "{lowered} of {full}");
+        guarded.reset();
+        assert_eq!(roll_after(&mut guarded), full, "a new flight starts at the configured gain");
+
+        let mut off = FlightController::new(ControlConfig { limit_cycle_guard: false, ..ControlConfig::default() });
+        assert_eq!(swing(&mut off), Vec::<String>::new());
+        assert_eq!(roll_after(&mut off), full);
+    }
+
     #[test]
     fn a_thrust_scale_above_one_adds_thrust_up_to_its_cap() {
         let thrust = |scale: f64| {
