@@ -369,11 +369,18 @@ impl Config {
     /// landing that descends without pausing or going around.
     pub fn paper_mode() -> Config {
         let mut cfg = Config::default();
-        cfg.estimator.method = crate::estimate::Method::Paper;
-        cfg.control = ControlConfig::paper();
-        cfg.mission.landing_max_offset_m = 0.0;
-        cfg.mission.landing_go_arounds = 0;
+        cfg.fly_paper_mode();
         cfg
+    }
+
+    /// Turns this configuration into paper mode: the paper's estimator and controllers,
+    /// no landing pause and no go-around. The stick mapping (signs, trims) is the
+    /// vehicle's and stays.
+    pub fn fly_paper_mode(&mut self) {
+        self.estimator.method = crate::estimate::Method::Paper;
+        self.control = ControlConfig { sticks: self.control.sticks, ..ControlConfig::paper() };
+        self.mission.landing_max_offset_m = 0.0;
+        self.mission.landing_go_arounds = 0;
     }
 
     /// Reads, overrides and validates a configuration.
@@ -384,9 +391,21 @@ impl Config {
     }
 
     pub fn parse(text: &str, path: &str, overrides: &[String]) -> Result<Config, ConfigError> {
+        Config::parse_adjusted(text, path, overrides, |_| {})
+    }
+
+    /// As [`Config::parse`], with `adjust` applied to the file's values before the
+    /// overrides (`irland sim --estimator paper --config FILE --set …`).
+    pub fn parse_adjusted(
+        text: &str,
+        path: &str,
+        overrides: &[String],
+        adjust: impl FnOnce(&mut Config),
+    ) -> Result<Config, ConfigError> {
         // Parse the file alone first, so that its errors carry its line numbers.
         let mut cfg: Config =
             toml::from_str(text).map_err(|e| ConfigError::Parse { path: path.into(), message: e.to_string() })?;
+        adjust(&mut cfg);
         if !overrides.is_empty() {
             // On the whole configuration as read: a key set in a section the file leaves to
             // its defaults (`control.xy.kd` with no `[control.xy]`) keeps the section's other

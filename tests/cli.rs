@@ -246,6 +246,43 @@ fn the_systemd_unit_verifies_and_is_hardened() {
 }
 
 #[test]
+fn sim_flies_the_stack_configuration_it_is_given_and_names_a_bad_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let sim = |args: &[&str]| {
+        let json = dir.path().join("summary.json");
+        let out = irland().args(["sim", "--flights", "2", "--json"]).arg(&json).args(args).output().unwrap();
+        let summary = std::fs::read_to_string(&json).unwrap_or_default();
+        let _ = std::fs::remove_file(&json);
+        (out.status.success(), summary, String::from_utf8_lossy(&out.stderr).into_owned())
+    };
+    let (ok, summary, _) = sim(&[]);
+    assert!(ok && summary.contains("\"feed_forward\": true"), "{summary}");
+
+    // The pure-feedback controllers, from a file and from --set.
+    let file = dir.path().join("stack.toml");
+    std::fs::write(&file, "[control]\nfeed_forward = false\n").unwrap();
+    let (ok, summary, err) = sim(&["--config", file.to_str().unwrap()]);
+    assert!(ok && summary.contains("\"feed_forward\": false"), "{err}{summary}");
+    let (ok, summary, err) = sim(&["--set", "control.feed_forward=false"]);
+    assert!(ok && summary.contains("\"feed_forward\": false"), "{err}{summary}");
+    // Paper mode first, then the override on top of it.
+    let (ok, summary, err) = sim(&["--estimator", "paper", "--set", "control.feed_forward=true"]);
+    assert!(
+        ok && summary.contains("\"feed_forward\": true") && summary.contains("\"estimator\": \"paper\""),
+        "{err}{summary}"
+    );
+
+    // A bad value is refused by its key, with the file's line where the file wrote it.
+    let (ok, summary, err) = sim(&["--set", "control.landing_xy_gain=9"]);
+    assert!(!ok && summary.is_empty() && err.contains("control.landing_xy_gain"), "{err}");
+    std::fs::write(&file, "[control]\nlanding_xy_gain = 9\n").unwrap();
+    let (ok, _, err) = sim(&["--config", file.to_str().unwrap()]);
+    assert!(!ok && err.contains("stack.toml:2: control.landing_xy_gain"), "{err}");
+    let (ok, _, err) = sim(&["--config", "no/such/file.toml"]);
+    assert!(!ok && err.contains("no/such/file.toml"), "{err}");
+}
+
+#[test]
 fn plot_draws_the_figure_from_a_simulated_and_a_recorded_log() {
     let dir = tempfile::tempdir().unwrap();
     let out = irland().args(["sim", "--flights", "1", "--log-dir"]).arg(dir.path()).output().unwrap();

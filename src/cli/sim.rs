@@ -15,13 +15,23 @@ pub struct SimArgs {
     /// Built-in scenario (circle-cw, circle-ccw, rotate-cw, rotate-ccw) or a TOML file.
     #[arg(long, default_value = "circle-cw")]
     pub scenario: String,
+    /// Number of flights; each draws its own world from the scenario.
     #[arg(long, default_value_t = 200)]
     pub flights: usize,
+    /// Seed of the flights' draws: the same seed flies the same worlds.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// `refined` or `paper`; `paper` also flies the paper's pure feedback (no feed-forward).
     #[arg(long, default_value_t = Method::Refined)]
     pub estimator: Method,
+    /// The stack's configuration to fly (its estimator, mission and control sections;
+    /// the devices are the simulator's). Without it, the built-in defaults.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Override a config key, the value written as in the TOML file
+    /// (`--set control.xy.kp=7.0`); applied after `--estimator paper`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub overrides: Vec<String>,
     /// Write the summary as JSON.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -35,10 +45,18 @@ pub fn run(args: &SimArgs) -> anyhow::Result<()> {
     if args.flights == 0 {
         anyhow::bail!("--flights must be at least 1");
     }
-    let cfg = match args.estimator {
-        Method::Paper => Config::paper_mode(),
-        Method::Refined => Config::default(),
+    let (text, path) = match &args.config {
+        Some(p) => {
+            (std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?, p.display().to_string())
+        }
+        None => (String::new(), "the default configuration".to_string()),
     };
+    let paper = args.estimator == Method::Paper;
+    let cfg = Config::parse_adjusted(&text, &path, &args.overrides, |c| {
+        if paper {
+            c.fly_paper_mode();
+        }
+    })?;
     let tty = std::io::stderr().is_terminal();
     let total = args.flights;
     let step = (total / 20).max(1);
