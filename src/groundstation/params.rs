@@ -66,6 +66,20 @@ macro_rules! int {
     };
 }
 
+/// A switch: 1 on, 0 off.
+macro_rules! flag {
+    ($name:literal, |$t:ident| $field:expr) => {
+        Param {
+            name: $name,
+            min: 0.0,
+            max: 1.0,
+            integer: true,
+            get: |$t| bool_code($field),
+            set: |$t, v| $field = v != 0.0,
+        }
+    };
+}
+
 fn bool_code(b: bool) -> f64 {
     if b {
         1.0
@@ -98,25 +112,11 @@ pub static PARAMS: &[Param] = &[
     int!("TRIM_PITCH", -500.0, 500.0, |t| t.stack.control.sticks.trim_pitch),
     int!("TRIM_ROLL", -500.0, 500.0, |t| t.stack.control.sticks.trim_roll),
     int!("TRIM_YAW", -500.0, 500.0, |t| t.stack.control.sticks.trim_yaw),
-    Param {
-        name: "CTL_FF",
-        min: 0.0,
-        max: 1.0,
-        integer: true,
-        get: |t| bool_code(t.stack.control.feed_forward),
-        set: |t, v| t.stack.control.feed_forward = v != 0.0,
-    },
+    flag!("CTL_FF", |t| t.stack.control.feed_forward),
     real!("CTL_LATENCY", 0.0, 0.2, |t| t.stack.control.latency_s),
     real!("CTL_TKOFF_BOOST", -300.0, 600.0, |t| t.stack.control.takeoff_boost),
     real!("CTL_LAND_XY_GAIN", 0.5, 3.0, |t| t.stack.control.landing_xy_gain),
-    Param {
-        name: "CTL_LC_GUARD",
-        min: 0.0,
-        max: 1.0,
-        integer: true,
-        get: |t| bool_code(t.stack.control.limit_cycle_guard),
-        set: |t, v| t.stack.control.limit_cycle_guard = v != 0.0,
-    },
+    flag!("CTL_LC_GUARD", |t| t.stack.control.limit_cycle_guard),
     real!("CTL_GE_RADIUS", 0.0, 0.5, |t| t.stack.control.ground_effect.rotor_radius_m),
     real!("MIS_TRACK_X", 0.3, 2.5, |t| t.stack.mission.tracking_x_m),
     real!("MIS_LAND_X", 0.2, 1.5, |t| t.stack.mission.landing_x_m),
