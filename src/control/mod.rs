@@ -1,6 +1,7 @@
-//! Controllers: position PIDs (roll/pitch with a second-derivative term), a height PID
-//! around the adaptive hover thrust, a yaw PID keeping the nose on the pattern, the
-//! pan/tilt loop and the one safety clamp. (The setpoint ramps belong to the mission,
+//! Controllers: position PIDs (roll/pitch with a second-derivative term, their gain
+//! lowered by the limit-cycle guard while they oscillate), a height PID around the
+//! adaptive hover thrust, a yaw PID keeping the nose on the pattern, the pan/tilt loop
+//! and the one safety clamp. (The setpoint ramps belong to the mission,
 //! which plans the path; the controllers only follow it.)
 
 pub mod limit_cycle;
