@@ -119,24 +119,57 @@ pub struct MotionState {
     pub position_std_m: Vector3<f64>,
 }
 
+/// Gated measurements in a row that restart the filter from the measurement: a long run
+/// in sight of the pattern (the filter has diverged) ...
+const RESTART_AFTER_REJECTS: u32 = 25;
+/// ... a short one after a blind spell, whose prediction is a guess, if its measurements
+/// agree with each other (a run of gross errors does not). Seen again from far off, the
+/// pattern may stay in view for only a tenth of a second: a long run would leave it
+/// unseen.
+const RESTART_AFTER_REJECTS_BLIND: u32 = 3;
+/// How far apart two measurements in a row may be to agree.
+const RESTART_AGREE_M: f64 = 0.1;
+/// Longer than this without a measurement taken is a blind spell.
+const BLIND_SPELL_S: f64 = 0.5;
+
 #[derive(Debug, Clone)]
 pub struct MotionFilter {
     cfg: MotionFilterConfig,
     axes: Option<[Axis; 3]>,
     t_s: f64,
-    /// Consecutive gated measurements (a run means the filter has diverged).
+    /// When a measurement was last taken in.
+    accepted_s: f64,
+    /// Consecutive gated measurements (a run means the filter has diverged), the last
+    /// of them, and how many of the run agreed with the one before.
     rejected_in_row: u32,
+    last_rejected: Option<Vector3<f64>>,
+    agreeing_in_row: u32,
     near_surface: bool,
 }
 
 impl MotionFilter {
     pub fn new(cfg: MotionFilterConfig) -> Self {
-        MotionFilter { cfg, axes: None, t_s: 0.0, rejected_in_row: 0, near_surface: false }
+        MotionFilter {
+            cfg,
+            axes: None,
+            t_s: 0.0,
+            accepted_s: 0.0,
+            rejected_in_row: 0,
+            last_rejected: None,
+            agreeing_in_row: 0,
+            near_surface: false,
+        }
     }
 
     pub fn reset(&mut self) {
         self.axes = None;
+        self.end_rejected_run();
+    }
+
+    fn end_rejected_run(&mut self) {
         self.rejected_in_row = 0;
+        self.last_rejected = None;
+        self.agreeing_in_row = 0;
     }
 
     /// New noise settings; the state is kept.
@@ -188,8 +221,10 @@ impl MotionFilter {
         if self.axes.is_none() {
             self.axes = Some([0, 1, 2].map(|i| Axis::new(position[i], std[i].max(min))));
             self.t_s = t_s;
+            self.accepted_s = t_s;
             return true;
         }
+        let blind = t_s - self.accepted_s > BLIND_SPELL_S;
         self.predict(t_s, uav_accel);
         let gate = self.cfg.gate_sigma;
         let axes = self.axes.as_mut().expect("initialised above");
@@ -198,13 +233,19 @@ impl MotionFilter {
             ok &= axes[i].update(position[i], std[i].max(min).powi(2), gate);
         }
         if ok {
-            self.rejected_in_row = 0;
+            self.end_rejected_run();
+            self.accepted_s = t_s;
         } else {
+            let agrees = self.last_rejected.is_some_and(|q| (q - position).norm() <= RESTART_AGREE_M);
             self.rejected_in_row += 1;
-            if self.rejected_in_row > 25 {
+            self.agreeing_in_row = if agrees { self.agreeing_in_row + 1 } else { 1 };
+            self.last_rejected = Some(position);
+            if self.rejected_in_row > RESTART_AFTER_REJECTS
+                || (blind && self.agreeing_in_row > RESTART_AFTER_REJECTS_BLIND)
+            {
                 // Persistently inconsistent: restart from the measurement.
                 self.axes = Some([0, 1, 2].map(|i| Axis::new(position[i], std[i].max(min))));
-                self.rejected_in_row = 0;
+                self.end_rejected_run();
             }
         }
         ok
@@ -227,6 +268,44 @@ impl MotionFilter {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn after_a_blind_spell_a_few_measurements_far_from_the_guess_restart_it_in_sight_a_burst_does_not() {
+        let std = Vector3::repeat(0.01);
+        let (held, elsewhere) = (Vector3::new(1.2, 0.0, 0.2), Vector3::new(0.9, 0.9, 0.2));
+        let tracking = || {
+            let mut f = MotionFilter::new(MotionFilterConfig::default());
+            for i in 0..500 {
+                assert!(f.update(i as f64 * 0.004, held, std, Vector3::zeros()));
+            }
+            f
+        };
+        // Updates (4 ms apart from `t0`) until one is taken in; how many it took.
+        let taken_after = |f: &mut MotionFilter, t0: f64, p: Vector3<f64>, most: usize| {
+            (1..=most).find(|&n| f.update(t0 + n as f64 * 0.004, p, std, Vector3::zeros()))
+        };
+
+        // A 1.5 s stall, and the pattern seen again 1.3 m from where the UAV was.
+        let mut f = tracking();
+        let n = taken_after(&mut f, 3.5, elsewhere, 30);
+        assert_eq!(n, Some(RESTART_AFTER_REJECTS_BLIND as usize + 2), "restarted, then taken");
+        let p = f.predict_to(3.5 + 0.004 * 6.0, Vector3::zeros()).unwrap().position_m;
+        assert!((p - elsewhere).norm() < 0.02, "{p}");
+
+        // After the stall, gross errors scattered far apart do not restart it.
+        let mut f = tracking();
+        let scattered = (1..=10).find(|&n| {
+            let p = elsewhere + Vector3::new(0.0, 0.3 * (n % 2) as f64, 0.0);
+            f.update(3.5 + n as f64 * 0.004, p, std, Vector3::zeros())
+        });
+        assert_eq!(scattered, None);
+
+        // In sight, a burst of outliers as long is refused, and only a long run restarts.
+        let mut f = tracking();
+        assert_eq!(taken_after(&mut f, 2.0, elsewhere, 10), None);
+        let mut f = tracking();
+        assert_eq!(taken_after(&mut f, 2.0, elsewhere, 40), Some(RESTART_AFTER_REJECTS as usize + 2));
+    }
 
     #[test]
     fn learns_a_constant_carrier_acceleration() {
