@@ -5,8 +5,8 @@
 //! the lateral loop loses its phase margin and settles into a limit cycle: the tilt command
 //! slams from one limit to the other a few times a second, and near the deck one swing
 //! carries the skids past its edge. The guard watches for that signature — the output
-//! saturating with alternating sign, a half period apart or less, over and over — and
-//! lowers the gain in steps until it stops, the way ArduPilot's slew-rate limiter
+//! crossing from one limit to the other within a quarter of a second, over and over —
+//! and lowers the gain in steps until it stops, the way ArduPilot's slew-rate limiter
 //! (`ATC_RAT_*_SMAX`) lowers P and D on an oscillating rate loop. Noise does not trip
 //! it: it moves the command fast, but does not carry it to both limits in turn.
 
@@ -73,7 +73,7 @@ impl LimitCycleGuard {
             *last = Some((now_s, sign));
         }
         if reversed {
-            if now_s - self.last_reversal_s > RUN_GAP_S {
+            if self.run == 0 || now_s - self.last_reversal_s > RUN_GAP_S {
                 self.run = 0;
                 self.run_began_s = now_s;
             }
@@ -127,7 +127,9 @@ mod tests {
         assert_eq!(told.len(), 1, "{told:?}");
         assert!(told[0].contains("2.0 Hz") && told[0].contains("75 %"), "{}", told[0]);
         assert_eq!(g.modifier(), STEP_DOWN);
-        run(&mut g, 1.2, 10.0, swing(2.0, 5.0));
+        let told = run(&mut g, 1.2, 10.0, swing(2.0, 5.0));
+        assert_eq!(told.len(), 2, "0.75 → 0.5625 → 0.5, then no more: {told:?}");
+        assert!(told.iter().all(|t| t.contains("2.0 Hz")), "each run timed on its own: {told:?}");
         assert_eq!(g.modifier(), MIN_MODIFIER, "bounded below");
     }
 
