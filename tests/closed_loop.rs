@@ -61,9 +61,12 @@ fn a_camera_stall_in_tracking_is_coasted_held_and_recovered() {
     let mut s = Scenario::built_in("circle-cw").unwrap();
     s.faults.camera_stall_at_s = 9.0;
     s.faults.camera_stall_s = 1.5;
-    let r = run_flight(&s, &Config::default(), 3, FlightOptions::default());
+    let cfg = Config::default();
+    let r = run_flight(&s, &cfg, 3, FlightOptions::default());
     let lost = r.transitions.iter().find(|t| t.to == State::Lost).expect("pattern lost during the stall");
-    assert!(lost.at_s > 9.3 && lost.at_s < 9.6, "coasted {:.2} s first", lost.at_s - 9.0);
+    // The coast, after the last frame has gone stale (80 ms).
+    let coast = cfg.mission.lost_coast_s;
+    assert!(lost.at_s > 9.0 + coast && lost.at_s < 9.0 + coast + 0.2, "coasted {:.2} s first", lost.at_s - 9.0);
     assert!(
         r.transitions.iter().any(|t| t.from == State::Lost && t.reason == "pattern reacquired"),
         "{:?}",

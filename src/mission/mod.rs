@@ -1872,7 +1872,7 @@ mod tests {
         // Seen with the skids 12 cm up, then not: the descent holds through the coast.
         t += 0.004;
         let seen = setpoint_z(&m.step(&input(t, at(0.12), true)));
-        for _ in 0..75 {
+        for _ in 0..(c.lost_coast_s / 0.004 * 0.9) as usize {
             t += 0.004;
             let out = m.step(&input(t, None, true));
             assert_eq!(out.state, State::Landing, "coasting");
@@ -2075,7 +2075,7 @@ mod tests {
     fn lost_pattern_coasts_then_holds_and_reacquires() {
         let mut m = Mission::new(cfg());
         let t0 = fly_to_tracking(&mut m);
-        let out = m.step(&input(t0 + 0.2, None, true));
+        let out = m.step(&input(t0 + m.config().lost_coast_s / 2.0, None, true));
         assert_eq!(out.state, State::Tracking, "coasting");
         let out = m.step(&input(t0 + 1.0, None, true));
         assert_eq!(out.state, State::Lost);
