@@ -364,10 +364,14 @@ impl FlightController {
         // The guard sees the command at the configured gain: a limit cycle that a lowered
         // gain has not yet stopped still drives the PIDs to their limits.
         let configured = [gain * self.pid_x.step(e.x, rate(0), now), gain * self.pid_y.step(e.y, rate(1), now)];
-        if self.cfg.limit_cycle_guard {
+        // Switched off in flight, the configured gain applies again at once.
+        let modifier = if self.cfg.limit_cycle_guard {
             self.notice = self.limit_cycle.observe(now, configured, limit).or(self.notice.take());
-        }
-        let feedback = |out: f64| (self.limit_cycle.modifier() * out).clamp(-limit, limit);
+            self.limit_cycle.modifier()
+        } else {
+            1.0
+        };
+        let feedback = |out: f64| (modifier * out).clamp(-limit, limit);
         let mut a = Vector3::new(feedback(configured[0]), feedback(configured[1]), 0.0);
         if ff {
             // The setpoint's own acceleration, and what the turning, moving carrier takes away:
@@ -547,6 +551,15 @@ mod tests {
         let mut off = FlightController::new(ControlConfig { limit_cycle_guard: false, ..ControlConfig::default() });
         assert_eq!(swing(&mut off), Vec::<String>::new());
         assert_eq!(roll_after(&mut off), full);
+
+        // Switched off in flight after it lowered the gain: the configured gain at once.
+        let mut switched = FlightController::new(ControlConfig::default());
+        swing(&mut switched);
+        switched.set_config(ControlConfig { limit_cycle_guard: false, ..ControlConfig::default() });
+        let inp = ControlInput { now_s: 2.0, ..holding(setpoint + Vector3::y() * 0.1, setpoint) };
+        let mut fresh = FlightController::new(ControlConfig::default());
+        swing(&mut fresh);
+        assert!(switched.step(&inp).roll.abs() > fresh.step(&inp).roll.abs(), "the gain is back");
     }
 
     #[test]
