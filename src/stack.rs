@@ -20,7 +20,7 @@ use crate::estimate::noise::NoiseScale;
 use crate::estimate::{Estimate, EstimateError, Estimator, EstimatorConfig, Observation};
 use crate::invalid::InvalidValue;
 use crate::mission::{
-    AutopilotStatus, Command, Flight, Mission, MissionConfig, MissionInput, Refusal, State, Transition,
+    tell_too, AutopilotStatus, Command, Flight, Mission, MissionConfig, MissionInput, Refusal, State, Transition,
 };
 
 /// Everything the stack is tuned by.
@@ -400,16 +400,17 @@ impl FlightStack {
             Flight::Position { setpoint, .. } => Some(setpoint),
             _ => None,
         };
+        let mut notice = out.notice;
+        if let Some(said) = self.controller.take_notice() {
+            tell_too(&mut notice, said);
+        }
         StackOutput {
             request,
             pan_tilt_rad,
             state: out.state,
             transition: out.transition,
             refused: out.refused,
-            notice: match (out.notice, self.controller.take_notice()) {
-                (Some(m), Some(c)) => Some(format!("{m}; {c}")),
-                (m, c) => m.or(c),
-            },
+            notice,
             estimate,
             motion,
             setpoint,

@@ -755,7 +755,7 @@ fn landing_from(z_m: f64) -> Phase {
 }
 
 /// Adds `message` to the step's notice, after any notice already given in the step.
-fn tell_too(notice: &mut Option<String>, message: String) {
+pub fn tell_too(notice: &mut Option<String>, message: String) {
     *notice = Some(match notice.take() {
         Some(earlier) => format!("{earlier}; {message}"),
         None => message,
