@@ -65,7 +65,7 @@ fn a_camera_stall_in_tracking_is_coasted_held_and_recovered() {
     let r = run_flight(&s, &cfg, 3, FlightOptions::default());
     let lost = r.transitions.iter().find(|t| t.to == State::Lost).expect("pattern lost during the stall");
     // The coast, after the last frame has gone stale (80 ms).
-    let coast = cfg.mission.lost_coast_s;
+    let coast = cfg.mission.lost_coast_tracking_s;
     assert!(lost.at_s > 9.0 + coast && lost.at_s < 9.0 + coast + 0.2, "coasted {:.2} s first", lost.at_s - 9.0);
     assert!(
         r.transitions.iter().any(|t| t.from == State::Lost && t.reason == "pattern reacquired"),

@@ -131,6 +131,7 @@ pub static PARAMS: &[Param] = &[
     real!("MIS_LAND_GA_OFS", 0.02, 0.3, |t| t.stack.mission.landing_go_around_offset_m),
     int!("MIS_LAND_GA", 0.0, 5.0, |t| t.stack.mission.landing_go_arounds),
     real!("FS_LOST_COAST", 0.05, 2.0, |t| t.stack.mission.lost_coast_s),
+    real!("FS_LOST_COAST_TR", 0.05, 2.0, |t| t.stack.mission.lost_coast_tracking_s),
     Param {
         name: "FS_LOST_MODE",
         min: 0.0,

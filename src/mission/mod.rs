@@ -184,8 +184,13 @@ pub struct MissionConfig {
     /// then is the thrust cut stepwise.
     pub thrust_cut_below_m: f64,
     pub touchdown_confirm_s: f64,
-    /// Pattern lost: coast on the motion estimate this long before reacting.
+    /// Pattern lost: coast on the motion estimate this long before reacting (in the
+    /// take-off's climb, the departure, the approach and the landing).
     pub lost_coast_s: f64,
+    /// Pattern lost in the tracking: the coast there, shorter, because the prediction
+    /// carries the roll swing of the moment and flies the UAV off sideways. Near the deck a
+    /// short blind spell is better ridden through.
+    pub lost_coast_tracking_s: f64,
     pub lost_strictness: LostStrictness,
     /// Lost over the deck (in the approach or the landing) with `hold-and-reacquire`: climb
     /// this long at `lost_climb_thrust_stick` before holding. A hold a few centimetres over
@@ -269,6 +274,7 @@ impl Default for MissionConfig {
             thrust_cut_below_m: 0.03,
             touchdown_confirm_s: 0.15,
             lost_coast_s: 0.4,
+            lost_coast_tracking_s: 0.2,
             lost_strictness: LostStrictness::HoldAndReacquire,
             lost_over_deck_climb_s: 0.5,
             max_retries: 2,
@@ -333,6 +339,7 @@ impl MissionConfig {
             ("landing_descent_mps", self.landing_descent_mps),
             ("reached_tolerance_m", self.reached_tolerance_m),
             ("lost_coast_s", self.lost_coast_s),
+            ("lost_coast_tracking_s", self.lost_coast_tracking_s),
             ("liftoff_height_fraction", self.liftoff_height_fraction),
             ("thrust_cut_step_fraction", self.thrust_cut_step_fraction),
             ("thrust_cut_step_s", self.thrust_cut_step_s),
@@ -1025,8 +1032,9 @@ impl Mission {
             if self.cfg.skid_height_m(last_z_m) < self.cfg.blind_landing_below_m);
         let state = self.state();
         let climbing = matches!(self.phase, Phase::Start { climb: Some(_), .. });
+        let coast_s = if state == State::Tracking { self.cfg.lost_coast_tracking_s } else { self.cfg.lost_coast_s };
         if (climbing || matches!(state, State::Departure | State::Tracking | State::Approach | State::Landing))
-            && lost_for > self.cfg.lost_coast_s
+            && lost_for > coast_s
             && !blind_ok
         {
             let lost = Phase::Lost { from: state, since_s: self.last_seen_s.unwrap_or(now), retries: 0 };
@@ -2074,10 +2082,13 @@ mod tests {
     #[test]
     fn lost_pattern_coasts_then_holds_and_reacquires() {
         let mut m = Mission::new(cfg());
+        let c = *m.config();
+        assert!(c.lost_coast_tracking_s < c.lost_coast_s, "the tracking's coast is the shorter");
         let t0 = fly_to_tracking(&mut m);
-        let out = m.step(&input(t0 + m.config().lost_coast_s / 2.0, None, true));
+        let out = m.step(&input(t0 + c.lost_coast_tracking_s * 0.9, None, true));
         assert_eq!(out.state, State::Tracking, "coasting");
-        let out = m.step(&input(t0 + 1.0, None, true));
+        // Over the deck the coast would go on (see the landing's test); in the tracking it ends.
+        let out = m.step(&input(t0 + c.lost_coast_tracking_s + 0.01, None, true));
         assert_eq!(out.state, State::Lost);
         assert_eq!(out.flight, Flight::Level { thrust_offset: 0.0 });
         let out = m.step(&input(t0 + 1.5, Some(m.config().tracking_position()), true));
