@@ -283,6 +283,26 @@ fn sim_flies_the_stack_configuration_it_is_given_and_names_a_bad_key() {
 }
 
 #[test]
+fn sim_log_holds_truth_estimate_and_filter_per_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = irland().args(["sim", "--flights", "1", "--log-dir"]).arg(dir.path()).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let log = dir.path().join("flight-0000.csv");
+    let text = std::fs::read_to_string(&log).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name}"));
+    let (state, true_y, filt_y, spots) = (col("state"), col("true_y_m"), col("filt_y_m"), col("est_spots"));
+    let tracking: Vec<Vec<&str>> =
+        text.lines().skip(1).map(|l| l.split(',').collect::<Vec<_>>()).filter(|r| r[state] == "tracking").collect();
+    assert!(tracking.len() > 1000, "{} tracking rows", tracking.len());
+    for row in &tracking {
+        let miss_m = row[filt_y].parse::<f64>().unwrap() - row[true_y].parse::<f64>().unwrap();
+        assert!(miss_m.abs() < 0.3, "the filter's y is {miss_m} m off the truth");
+        assert!(["0", "3", "4"].contains(&row[spots]), "spots {}", row[spots]);
+    }
+}
+
+#[test]
 fn plot_draws_the_figure_from_a_simulated_and_a_recorded_log() {
     let dir = tempfile::tempdir().unwrap();
     let out = irland().args(["sim", "--flights", "1", "--log-dir"]).arg(dir.path()).output().unwrap();

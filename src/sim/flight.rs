@@ -7,6 +7,7 @@ use irland_hal::asctec::codec::{encode_ctrl_input, encode_poll, VehicleDecoder};
 use irland_hal::asctec::link::{apply, CommandPacer, CommandScheduler, LinkConfig};
 use irland_hal::asctec::{AutopilotRequest, AutopilotTelemetry};
 use irland_hal::camera::IrCamera;
+use nalgebra::Vector3;
 use serde::Serialize;
 
 use super::metrics::{PhaseAccs, PhaseTilts};
@@ -65,11 +66,23 @@ pub struct LogRow {
     pub est_x_m: f64,
     pub est_y_m: f64,
     pub est_z_m: f64,
+    pub est_yaw_rad: f64,
+    /// Spots the pose was made from (0 without one), and its 1σ in y.
+    pub est_spots: usize,
+    pub est_std_y_m: f64,
+    /// The motion filter's state that the controller flew on (NaN without one).
+    pub filt_x_m: f64,
+    pub filt_y_m: f64,
+    pub filt_z_m: f64,
+    pub filt_vx_mps: f64,
+    pub filt_vy_mps: f64,
+    pub filt_vz_mps: f64,
     pub set_x_m: f64,
     pub set_y_m: f64,
     pub set_z_m: f64,
     pub pitch: i16,
     pub roll: i16,
+    pub yaw: i16,
     pub thrust: i16,
     pub pan_rad: f64,
     pub tilt_rad: f64,
@@ -355,6 +368,9 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
             }
             if opts.record {
                 let est = out.estimate.as_ref().ok().map(|e| e.position_m);
+                let est_yaw_rad = out.estimate.as_ref().map_or(f64::NAN, |e| e.yaw_rad);
+                let nan3 = Vector3::repeat(f64::NAN);
+                let (filt, vel) = out.motion.map_or((nan3, nan3), |m| (m.position_m, m.velocity_mps));
                 let sp = out.setpoint;
                 let sticks = match out.request {
                     AutopilotRequest::Sticks(c) => c,
@@ -370,11 +386,21 @@ pub fn run_flight(scenario: &Scenario, cfg: &Config, seed: u64, opts: FlightOpti
                     est_x_m: est.map_or(f64::NAN, |p| p.x),
                     est_y_m: est.map_or(f64::NAN, |p| p.y),
                     est_z_m: est.map_or(f64::NAN, |p| p.z),
+                    est_yaw_rad,
+                    est_spots: out.estimate.as_ref().map_or(0, |e| e.spots_used),
+                    est_std_y_m: out.estimate.as_ref().map_or(f64::NAN, |e| e.position_std_m.y),
+                    filt_x_m: filt.x,
+                    filt_y_m: filt.y,
+                    filt_z_m: filt.z,
+                    filt_vx_mps: vel.x,
+                    filt_vy_mps: vel.y,
+                    filt_vz_mps: vel.z,
                     set_x_m: sp.map_or(f64::NAN, |p| p.x),
                     set_y_m: sp.map_or(f64::NAN, |p| p.y),
                     set_z_m: sp.map_or(f64::NAN, |p| p.z),
                     pitch: sticks.pitch,
                     roll: sticks.roll,
+                    yaw: sticks.yaw,
                     thrust: sticks.thrust,
                     pan_rad: frame.pan_rad,
                     tilt_rad: frame.tilt_rad,
