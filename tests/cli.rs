@@ -214,9 +214,11 @@ fn shipped_configs_are_valid() {
         let out = irland().args(["check-config", f]).output().unwrap();
         assert!(out.status.success(), "{f}: {}", String::from_utf8_lossy(&out.stderr));
     }
-    for s in std::fs::read_dir("config/scenarios").unwrap() {
-        let p = s.unwrap().path();
-        irland::sim::scenario::Scenario::load(p.to_str().unwrap()).unwrap();
+    for dir in ["config/scenarios", "config/worlds"] {
+        for s in std::fs::read_dir(dir).unwrap() {
+            let p = s.unwrap().path();
+            irland::sim::scenario::Scenario::load(p.to_str().unwrap()).unwrap();
+        }
     }
 }
 
