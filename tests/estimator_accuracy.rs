@@ -262,7 +262,8 @@ fn a_track_picks_the_pose_of_three_blobs_that_fit_more_than_one() {
 }
 
 /// Three blobs whose pose is too uncertain on its own: continuing a fresh track (whose
-/// gate keeps the pose within 10 % of the prediction) it may carry twice the σ.
+/// gate keeps the pose within 10 % of the prediction) it may carry twice the σ from
+/// 0.9 m out; closer, where the lens weighs more on it, the narrow limit holds.
 #[test]
 fn on_a_track_a_three_spot_pose_may_be_less_certain() {
     use irland::estimate::EstimateError;
@@ -270,23 +271,35 @@ fn on_a_track_a_three_spot_pose_may_be_less_certain() {
     let est = Estimator::new(centre_config());
     let mut rng = ChaCha8Rng::seed_from_u64(36);
     let (mut uncertain, mut taken, mut beyond) = (0, 0, 0);
+    let (mut uncertain_close, mut taken_close) = (0, 0);
     for c in &cases {
         let obs = one_led_hidden(c, &mut rng);
         if !matches!(est.estimate(&obs), Err(EstimateError::Uncertain { .. })) {
             continue;
         }
+        let d = c.centre_m.norm();
+        let on_track = est.estimate(&Observation { predicted_position_m: Some(fresh_track(c, &mut rng)), ..obs });
+        if d < 0.9 {
+            uncertain_close += 1;
+            taken_close += usize::from(on_track.is_ok());
+            continue;
+        }
         uncertain += 1;
-        if let Ok(e) = est.estimate(&Observation { predicted_position_m: Some(fresh_track(c, &mut rng)), ..obs }) {
+        if let Ok(e) = on_track {
             taken += 1;
-            let d = c.centre_m.norm();
             assert!(e.position_std_m.norm() <= 0.066 * d + 1e-12, "σ {:?} at {d} m", e.position_std_m);
             beyond += usize::from((e.position_m - c.centre_m).norm() > 0.1 * d);
         }
     }
-    println!("three blobs too uncertain alone: {uncertain}/{CASES}; on a track {taken} taken ({beyond} beyond 10 %)");
+    println!(
+        "three blobs too uncertain alone: {uncertain}/{CASES} from 0.9 m, on a track {taken} taken \
+         ({beyond} beyond 10 %); closer {uncertain_close}, {taken_close} taken"
+    );
     assert!(uncertain >= 100, "too few uncertain frames to test: {uncertain}");
     assert!(taken as f64 >= 0.3 * uncertain as f64, "{taken} of {uncertain}");
     assert!(beyond as f64 <= 0.01 * taken as f64, "{beyond} of {taken}");
+    assert!(uncertain_close >= 20, "too few close frames to test: {uncertain_close}");
+    assert_eq!(taken_close, 0, "close in, {taken_close} of {uncertain_close} taken on a track");
 }
 
 /// A frame of `c` with one LED (drawn at random) hidden, and the exact IMU prior.
