@@ -284,12 +284,18 @@ fn sim_flies_the_stack_configuration_it_is_given_and_names_a_bad_key() {
     assert!(!ok && err.contains("no/such/file.toml"), "{err}");
 }
 
-#[test]
-fn sim_log_holds_truth_estimate_and_filter_per_frame() {
+/// One simulated flight's CSV log, in a folder that lives as long as the handle.
+fn one_simulated_flight_log() -> (tempfile::TempDir, std::path::PathBuf) {
     let dir = tempfile::tempdir().unwrap();
     let out = irland().args(["sim", "--flights", "1", "--log-dir"]).arg(dir.path()).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let log = dir.path().join("flight-0000.csv");
+    (dir, log)
+}
+
+#[test]
+fn sim_log_holds_truth_estimate_and_filter_per_frame() {
+    let (_dir, log) = one_simulated_flight_log();
     let text = std::fs::read_to_string(&log).unwrap();
     let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
     let col = |name: &str| header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name}"));
@@ -306,10 +312,7 @@ fn sim_log_holds_truth_estimate_and_filter_per_frame() {
 
 #[test]
 fn plot_draws_the_figure_from_a_simulated_and_a_recorded_log() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = irland().args(["sim", "--flights", "1", "--log-dir"]).arg(dir.path()).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let log = dir.path().join("flight-0000.csv");
+    let (dir, log) = one_simulated_flight_log();
     for name in ["fig.svg", "fig.png"] {
         let target = dir.path().join(name);
         let out = irland().args(["plot", "--log"]).arg(&log).arg("--output").arg(&target).output().unwrap();
