@@ -263,7 +263,7 @@ fn a_track_picks_the_pose_of_three_blobs_that_fit_more_than_one() {
 
 /// Three blobs whose pose is too uncertain on its own: continuing a fresh track (whose
 /// gate keeps the pose within 10 % of the prediction) it may carry twice the σ from
-/// 0.9 m out; closer, where the lens weighs more on it, the narrow limit holds.
+/// 0.9 m out; closer, the narrow limit holds.
 #[test]
 fn on_a_track_a_three_spot_pose_may_be_less_certain() {
     use irland::estimate::EstimateError;

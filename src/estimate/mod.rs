@@ -185,10 +185,10 @@ const THREE_SPOT_MAX_STD: f64 = 0.033;
 /// 10 % of the prediction, and a pose with a wider σ still holds the motion filter to
 /// the pattern while an LED is hidden, where a refused one leaves the UAV blind.
 const THREE_SPOT_MAX_STD_ON_TRACK: f64 = 2.0 * THREE_SPOT_MAX_STD;
-/// …but only from this far out. Closer, in the approach and the landing, the pattern
-/// spans much of the image, and the lens's error weighs on a fit with no spare spot: poses
-/// beyond the narrow limit were off by twice their σ there, and the filter followed them
-/// into a lurch (simulation-findings.md, "The chain, frame by frame").
+/// …but only from this far out. Closer, in the approach and the landing, poses beyond
+/// the narrow limit were measured off by twice their σ (a fit with no spare spot cannot
+/// show a model error), and the filter followed them into a lurch
+/// (simulation-findings.md, "The chain, frame by frame").
 const THREE_SPOT_ON_TRACK_MIN_DISTANCE_M: f64 = 0.9;
 
 /// The estimator: configuration plus nothing else — each frame is independent (the
