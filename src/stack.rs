@@ -377,7 +377,7 @@ impl FlightStack {
                 self.clamp.reset();
                 AutopilotRequest::StopMotors
             }
-            Flight::Position { .. } | Flight::Level { .. } | Flight::Liftoff { .. } => {
+            Flight::Position { .. } | Flight::BlindDescent { .. } | Flight::Level { .. } | Flight::Liftoff { .. } => {
                 AutopilotRequest::Sticks(self.clamp.apply(raw, now_s))
             }
         };
@@ -397,7 +397,7 @@ impl FlightStack {
         let offset = centroid_offset(&frame.slots, &self.cfg.estimator.camera).or(aim);
         let pan_tilt_rad = self.pan_tilt.step(offset, (frame.pan_rad, frame.tilt_rad), now_s);
         let setpoint = match out.flight {
-            Flight::Position { setpoint, .. } => Some(setpoint),
+            Flight::Position { setpoint, .. } | Flight::BlindDescent { setpoint, .. } => Some(setpoint),
             _ => None,
         };
         let mut notice = out.notice;

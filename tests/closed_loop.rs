@@ -117,6 +117,22 @@ fn a_camera_stall_in_the_landing_does_not_bring_the_lost_hold_down_onto_the_deck
 }
 
 #[test]
+fn a_blind_spell_in_the_last_centimetres_does_not_slide_the_uav_off_the_pad() {
+    // No frames for 0.3 s at 19.2 s, on the rotating carrier: most flights are then in
+    // the last 10 cm of the descent, which goes on blind. Flown on the motion filter's
+    // prediction, one of 96 landed outside the area and the spread along y was 2.9 cm;
+    // with only the trim sideways all land, 2.4 cm and at most 8 cm from the centre.
+    let mut s = Scenario::built_in("rotate-cw").unwrap();
+    s.faults.camera_stall_at_s = 19.2;
+    s.faults.camera_stall_s = 0.3;
+    let (summary, _) = montecarlo::run(&s, &Config::default(), 96, 1, &|_, _| {});
+    let t = &summary.touchdown;
+    assert_eq!(summary.succeeded, 96, "{:?}", summary.failures);
+    assert!(t.std.y_cm <= 2.7, "touchdown σy {:.2} cm", t.std.y_cm);
+    assert!(t.max_radial_cm <= 9.0, "{:.1} cm from the pad centre", t.max_radial_cm);
+}
+
+#[test]
 fn the_rc_switch_hands_control_back_to_the_pilot() {
     let mut s = Scenario::built_in("circle-ccw").unwrap();
     s.faults.rc_switch_off_at_s = 8.0;

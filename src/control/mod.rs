@@ -275,7 +275,17 @@ impl FlightController {
     pub fn step(&mut self, inp: &ControlInput) -> CtrlInput {
         match inp.flight {
             Flight::Position { setpoint, velocity, acceleration, thrust_scale } => match (inp.motion, inp.yaw_rad) {
-                (Some(m), Some(yaw)) => self.position(&m, yaw, (setpoint, velocity, acceleration, thrust_scale), inp),
+                (Some(m), Some(yaw)) => {
+                    let flown = (setpoint, velocity, acceleration, thrust_scale);
+                    self.position(&m, yaw, flown, Lateral::Feedback, inp)
+                }
+                _ => self.level(0.0, inp),
+            },
+            Flight::BlindDescent { setpoint, velocity, thrust_scale } => match (inp.motion, inp.yaw_rad) {
+                (Some(m), Some(yaw)) => {
+                    let flown = (setpoint, velocity, Vector3::zeros(), thrust_scale);
+                    self.position(&m, yaw, flown, Lateral::Trim, inp)
+                }
                 _ => self.level(0.0, inp),
             },
             Flight::Level { thrust_offset } => self.level(thrust_offset, inp),
@@ -347,6 +357,7 @@ impl FlightController {
         m: &MotionState,
         yaw: f64,
         (sp, sp_vel, sp_accel, thrust_scale): (Vector3<f64>, Vector3<f64>, Vector3<f64>, f64),
+        lateral: Lateral,
         inp: &ControlInput,
     ) -> CtrlInput {
         self.blind_hold = None;
@@ -354,25 +365,11 @@ impl FlightController {
         let turn_accel_rps2 = inp.carrier_turn_accel_rps2;
         let e = sp - m.position_m;
         let ff = self.cfg.feed_forward;
-        let rate = |i: usize| ff.then_some(sp_vel[i] - m.velocity_mps[i]);
-        // A moving setpoint is followed with a lag the integral must not learn as a bias:
-        // it would push the UAV past the goal when the setpoint stops.
-        let moving = sp_vel.x.hypot(sp_vel.y) > 1e-6;
-        self.pid_x.hold_integral = moving;
-        self.pid_y.hold_integral = moving;
-        let (gain, limit) = (inp.xy_gain, self.cfg.xy.out_limit);
-        // The guard sees the command at the configured gain: a limit cycle that a lowered
-        // gain has not yet stopped still drives the PIDs to their limits.
-        let configured = [gain * self.pid_x.step(e.x, rate(0), now), gain * self.pid_y.step(e.y, rate(1), now)];
-        // Switched off in flight, the configured gain applies again at once.
-        let modifier = if self.cfg.limit_cycle_guard {
-            self.notice = self.limit_cycle.observe(now, configured, limit).or(self.notice.take());
-            self.limit_cycle.modifier()
-        } else {
-            1.0
+        let mut a = match lateral {
+            Lateral::Feedback => self.xy_feedback(e, sp_vel, m, inp),
+            // The PIDs rest meanwhile: their integrals keep the trim for the frames to come.
+            Lateral::Trim => inp.xy_gain * Vector3::new(self.pid_x.integral_term(), self.pid_y.integral_term(), 0.0),
         };
-        let feedback = |out: f64| (modifier * out).clamp(-limit, limit);
-        let mut a = Vector3::new(feedback(configured[0]), feedback(configured[1]), 0.0);
         if ff {
             // The setpoint's own acceleration, and what the turning, moving carrier takes away:
             // the frame's accelerations where the UAV is, with the Coriolis term on the
@@ -380,7 +377,10 @@ impl FlightController {
             // would reach the tilt as 0.17 m/s² of noise at 50 °/s; the UAV's deviation from
             // the setpoint's velocity is the feedback's to correct.
             a += Vector3::new(sp_accel.x, sp_accel.y, 0.0);
-            a -= m.carrier_accel_mps2 + frame_acceleration(turn_rate_rps, turn_accel_rps2, &m.position_m, &sp_vel);
+            a -= frame_acceleration(turn_rate_rps, turn_accel_rps2, &m.position_m, &sp_vel);
+            if lateral == Lateral::Feedback {
+                a -= m.carrier_accel_mps2;
+            }
         }
         // Pattern-frame acceleration → body forward/right → tilt angles.
         let (s, c) = yaw.sin_cos();
@@ -406,6 +406,49 @@ impl FlightController {
         let yaw_rate = turn_rate_rps + self.pid_yaw.step(wrap_angle(want - yaw), None, now);
         self.sticks(pitch.to_degrees(), roll.to_degrees(), yaw_rate.to_degrees(), thrust)
     }
+
+    /// The xy PIDs' acceleration (pattern frame) on the position error `e`, at the gain of
+    /// the moment and under the limit-cycle guard.
+    fn xy_feedback(
+        &mut self,
+        e: Vector3<f64>,
+        sp_vel: Vector3<f64>,
+        m: &MotionState,
+        inp: &ControlInput,
+    ) -> Vector3<f64> {
+        let now = inp.now_s;
+        let ff = self.cfg.feed_forward;
+        let rate = |i: usize| ff.then_some(sp_vel[i] - m.velocity_mps[i]);
+        // A moving setpoint is followed with a lag the integral must not learn as a bias:
+        // it would push the UAV past the goal when the setpoint stops.
+        let moving = sp_vel.x.hypot(sp_vel.y) > 1e-6;
+        self.pid_x.hold_integral = moving;
+        self.pid_y.hold_integral = moving;
+        let (gain, limit) = (inp.xy_gain, self.cfg.xy.out_limit);
+        // The guard sees the command at the configured gain: a limit cycle that a lowered
+        // gain has not yet stopped still drives the PIDs to their limits.
+        let configured = [gain * self.pid_x.step(e.x, rate(0), now), gain * self.pid_y.step(e.y, rate(1), now)];
+        // Switched off in flight, the configured gain applies again at once.
+        let modifier = if self.cfg.limit_cycle_guard {
+            self.notice = self.limit_cycle.observe(now, configured, limit).or(self.notice.take());
+            self.limit_cycle.modifier()
+        } else {
+            1.0
+        };
+        let feedback = |out: f64| (modifier * out).clamp(-limit, limit);
+        Vector3::new(feedback(configured[0]), feedback(configured[1]), 0.0)
+    }
+}
+
+/// How the position loop flies sideways.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Lateral {
+    /// The xy PIDs on the motion filter's position and velocity, and its carrier
+    /// acceleration fed forward.
+    Feedback,
+    /// Only the trim the xy integrals hold: the filter's state is a prediction not to be
+    /// flown on (the landing's last centimetres, blind).
+    Trim,
 }
 
 #[cfg(test)]
@@ -588,6 +631,38 @@ mod tests {
                 thrust_scale: 1.0,
             })
         }
+    }
+
+    #[test]
+    fn a_blind_descent_tilts_by_the_learnt_trim_alone_and_keeps_it() {
+        let mut c = FlightController::new(ControlConfig::default());
+        let setpoint = Vector3::new(0.6, 0.0, 0.05);
+        // Held 2 cm to the left of the pad for 2 s: the y integral learns a trim.
+        let mut inp = holding(setpoint - Vector3::y() * 0.02, setpoint);
+        for i in 0..500 {
+            inp.now_s = i as f64 * 0.004;
+            c.step(&inp);
+        }
+        let trim = c.pid_y.integral_term();
+        assert!(trim > 0.05, "{trim}");
+        // Then blind: the filter carries on 5 cm to the right, moving right at 0.3 m/s and
+        // pushed at 1 m/s² (all of it a prediction).
+        let carried = MotionState {
+            position_m: setpoint + Vector3::y() * 0.05,
+            velocity_mps: Vector3::y() * 0.3,
+            carrier_accel_mps2: Vector3::y(),
+            position_std_m: Vector3::repeat(0.02),
+        };
+        let flight = Flight::BlindDescent { setpoint, velocity: -Vector3::z() * 0.25, thrust_scale: 1.0 };
+        let blind = ControlInput { now_s: 2.0, motion: Some(carried), flight, ..inp };
+        let out = c.step(&blind);
+        let want = (trim / GRAVITY_MPS2).atan().to_degrees() * STICK_PER_DEG;
+        assert!((out.roll as f64 - want).abs() <= 1.0, "roll {} against the trim's {want}", out.roll);
+        assert_eq!(out.pitch, 0, "no x trim learnt");
+        assert_eq!(c.pid_y.integral_term(), trim, "the trim is kept for the frames to come");
+        // Flown as a position, the same prediction rolls hard the other way.
+        let seen = ControlInput { flight: inp.flight, ..blind };
+        assert!(c.step(&seen).roll < -100, "the prediction flown on");
     }
 
     #[test]

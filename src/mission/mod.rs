@@ -416,6 +416,13 @@ pub enum Flight {
     /// `acceleration` (fed forward); thrust scaled by `thrust_scale` (1 = normal, below 1
     /// the landing's thrust cut, above 1 a go-around's stop).
     Position { setpoint: Vector3<f64>, velocity: Vector3<f64>, acceleration: Vector3<f64>, thrust_scale: f64 },
+    /// The landing's last centimetres with the pattern out of view: the height loop flies
+    /// on to `setpoint` at `velocity`; sideways no feedback, only the carrier's turning
+    /// frame and the trim the position loop had learnt. Blind, the motion filter carries on
+    /// a velocity made of the last frames' pose noise and a push that was the downwash of a
+    /// moment ago; flown on, they tilted the UAV the wrong way for 0.3 s and slid it off
+    /// the pad.
+    BlindDescent { setpoint: Vector3<f64>, velocity: Vector3<f64>, thrust_scale: f64 },
     /// No position information: level attitude, hover thrust plus `thrust_offset`.
     Level { thrust_offset: f64 },
     /// On the deck, searching the lift-off thrust: level, this fraction of the
@@ -1403,12 +1410,13 @@ impl Mission {
             return Flight::StopMotors;
         }
         let descending = descending && *setpoint_z_m > floor;
-        Flight::Position {
-            setpoint: Vector3::new(pad.x, pad.y, *setpoint_z_m),
-            velocity: Vector3::new(0.0, 0.0, if descending { -cfg.landing_descent_mps } else { 0.0 }),
-            acceleration: Vector3::zeros(),
-            thrust_scale: *thrust_scale,
+        let setpoint = Vector3::new(pad.x, pad.y, *setpoint_z_m);
+        let velocity = Vector3::new(0.0, 0.0, if descending { -cfg.landing_descent_mps } else { 0.0 });
+        let thrust_scale = *thrust_scale;
+        if inp.position_m.is_none() && !blind_high {
+            return Flight::BlindDescent { setpoint, velocity, thrust_scale };
         }
+        Flight::Position { setpoint, velocity, acceleration: Vector3::zeros(), thrust_scale }
     }
 
     fn lost(&mut self, inp: &MissionInput, transition: &mut Option<Transition>) -> Flight {
@@ -1741,7 +1749,7 @@ mod tests {
 
     fn setpoint_z(out: &MissionOutput) -> f64 {
         match out.flight {
-            Flight::Position { setpoint, .. } => setpoint.z,
+            Flight::Position { setpoint, .. } | Flight::BlindDescent { setpoint, .. } => setpoint.z,
             other => panic!("not a position: {other:?}"),
         }
     }
@@ -1885,15 +1893,21 @@ mod tests {
             let out = m.step(&input(t, None, true));
             assert_eq!(out.state, State::Landing, "coasting");
             assert_eq!(setpoint_z(&out), seen, "held while unseen 12 cm up");
+            assert!(matches!(out.flight, Flight::Position { .. }), "the coast flies the prediction");
         }
         // Seen again: on down.
         t += 0.004;
         assert!(setpoint_z(&m.step(&input(t, at(0.12), true))) < seen);
-        // Unseen below the blind-landing height: the descent goes on blind.
+        // Unseen below the blind-landing height: the descent goes on blind, without
+        // feedback sideways; seen again, with it.
         t += 0.004;
         let low = setpoint_z(&m.step(&input(t, at(0.08), true)));
         t += 0.004;
-        assert!(setpoint_z(&m.step(&input(t, None, true))) < low);
+        let blind = m.step(&input(t, None, true));
+        assert!(setpoint_z(&blind) < low);
+        assert!(matches!(blind.flight, Flight::BlindDescent { velocity, .. } if velocity.z < 0.0), "{blind:?}");
+        t += 0.004;
+        assert!(matches!(m.step(&input(t, at(0.07), true)).flight, Flight::Position { .. }));
     }
 
     #[test]
