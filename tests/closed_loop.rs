@@ -58,9 +58,7 @@ fn the_commanded_tilt_is_reported_per_phase_and_stays_within_the_safety_clamp() 
 
 #[test]
 fn a_camera_stall_in_tracking_is_coasted_held_and_recovered() {
-    let mut s = Scenario::built_in("circle-cw").unwrap();
-    s.faults.camera_stall_at_s = 9.0;
-    s.faults.camera_stall_s = 1.5;
+    let s = stalled("circle-cw", 9.0, 1.5);
     let cfg = Config::default();
     let r = run_flight(&s, &cfg, 3, FlightOptions::default());
     let lost = r.transitions.iter().find(|t| t.to == State::Lost).expect("pattern lost during the stall");
@@ -99,15 +97,20 @@ fn a_carrier_turning_faster_than_the_uav_can_follow_is_lost_without_sinking_into
     assert!(lost >= 4, "only {lost} of 16 flights lost the pattern");
 }
 
+/// A built-in scenario whose camera delivers nothing for `for_s` from `at_s`.
+fn stalled(name: &str, at_s: f64, for_s: f64) -> Scenario {
+    let mut s = Scenario::built_in(name).unwrap();
+    s.faults.camera_stall_at_s = at_s;
+    s.faults.camera_stall_s = for_s;
+    s
+}
+
 #[test]
 fn a_camera_stall_in_the_landing_does_not_bring_the_lost_hold_down_onto_the_deck() {
     // One second without frames at 18.5 s, as the descent from W begins in most flights.
     // Carried on through the coast, the descent brought the lost hold that followed down
     // onto the deck in one flight of five.
-    let mut s = Scenario::built_in("circle-cw").unwrap();
-    s.faults.camera_stall_at_s = 18.5;
-    s.faults.camera_stall_s = 1.0;
-    let (summary, results) = montecarlo::run(&s, &Config::default(), 24, 2, &|_, _| {});
+    let (summary, results) = montecarlo::run(&stalled("circle-cw", 18.5, 1.0), &Config::default(), 24, 2, &|_, _| {});
     let on_deck = results
         .iter()
         .filter(|r| r.failure.as_ref().is_some_and(|(phase, reason)| phase == "lost" && reason.contains("deck")))
@@ -122,10 +125,7 @@ fn a_blind_spell_in_the_last_centimetres_does_not_slide_the_uav_off_the_pad() {
     // the last 10 cm of the descent, which goes on blind. Flown on the motion filter's
     // prediction, one of 96 landed outside the area and the spread along y was 2.9 cm;
     // with only the trim sideways all land, 2.4 cm and at most 8 cm from the centre.
-    let mut s = Scenario::built_in("rotate-cw").unwrap();
-    s.faults.camera_stall_at_s = 19.2;
-    s.faults.camera_stall_s = 0.3;
-    let (summary, _) = montecarlo::run(&s, &Config::default(), 96, 1, &|_, _| {});
+    let (summary, _) = montecarlo::run(&stalled("rotate-cw", 19.2, 0.3), &Config::default(), 96, 1, &|_, _| {});
     let t = &summary.touchdown;
     assert_eq!(summary.succeeded, 96, "{:?}", summary.failures);
     assert!(t.std.y_cm <= 2.7, "touchdown σy {:.2} cm", t.std.y_cm);
