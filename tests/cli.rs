@@ -209,6 +209,18 @@ fn estimate_reports_malformed_lines_and_writes_the_rest() {
 }
 
 #[test]
+fn estimate_help_says_what_valid_and_confidence_mean() {
+    for flag in ["-h", "--help"] {
+        let out = irland().args(["estimate", flag]).output().unwrap();
+        assert!(out.status.success());
+        let help = String::from_utf8_lossy(&out.stdout);
+        assert!(help.contains("Output columns: t_s,valid,x_m,y_m,z_m,yaw_rad,confidence"), "{help}");
+        assert!(help.contains("valid       1 when the frame gave a pose"), "{help}");
+        assert!(help.contains("confidence  the paper's score"), "{help}");
+    }
+}
+
+#[test]
 fn shipped_configs_are_valid() {
     for f in ["config/sim.toml", "config/irland.toml"] {
         let out = irland().args(["check-config", f]).output().unwrap();

@@ -13,12 +13,20 @@ use crate::estimate::noise::NoiseScale;
 use crate::estimate::{Estimator, EstimatorConfig, Method};
 use crate::record::frames::{is_header, parse_line};
 
-/// Output columns: `t_s,valid,x_m,y_m,z_m,yaw_rad,confidence`. `valid` is 1 when the
-/// estimator produced a pose from the frame (at least three spots identified as LEDs,
-/// the fit within its χ² gate), 0 otherwise with the pose columns empty. `confidence` is
-/// the paper's score, 0–100, of how well the spots fit the pattern's shape. Positions are
-/// of the pan/tilt axes (`estimator.camera_ahead_of_axes_m` 0.025 m behind the camera);
-/// the pixel noise is found over the file as the daemon finds it in flight.
+/// What the output's columns mean; `irland estimate --help` shows it.
+pub const OUTPUT_HELP: &str = "\
+Output columns: t_s,valid,x_m,y_m,z_m,yaw_rad,confidence
+  valid       1 when the frame gave a pose: at least three spots identified as the LEDs,
+              the fit inside its chi-square gate, 0.1-3 m in front of the pattern and a
+              confidence of 50 or more (`estimator.min_confidence`); 0 otherwise, every
+              other column empty
+  x_m,y_m,z_m the pan/tilt axes in the pattern frame (the camera is 0.025 m ahead of them)
+  yaw_rad     the UAV's heading in the pattern frame
+  confidence  the paper's score of how well the spots fit the pattern's shape, 0-100
+              (100 a perfect fit); a shape score, not a probability
+The pixel noise is found over the file, as the daemon finds it in flight.";
+
+/// The options of `irland estimate`; its output columns are in [`OUTPUT_HELP`].
 #[derive(Debug, clap::Args)]
 pub struct EstimateArgs {
     /// Raw-frame CSV: `t_s,x1,y1,s1,…,x4,y4,s4` then optional `pan_rad,tilt_rad,roll_rad,

@@ -40,6 +40,7 @@ pub enum Command {
     /// Monte-Carlo flights in simulated time.
     Sim(sim::SimArgs),
     /// Run the pose estimator over recorded raw frames.
+    #[command(after_help = estimate::OUTPUT_HELP)]
     Estimate(estimate::EstimateArgs),
     /// Re-fly a recorded run through the control loop; exit 0 when the recorded commands
     /// are reproduced, 1 on a divergence, 2 when the log cannot be read.
