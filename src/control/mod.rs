@@ -274,20 +274,12 @@ impl FlightController {
     /// One control step; returns the stick command before the safety clamp.
     pub fn step(&mut self, inp: &ControlInput) -> CtrlInput {
         match inp.flight {
-            Flight::Position { setpoint, velocity, acceleration, thrust_scale } => match (inp.motion, inp.yaw_rad) {
-                (Some(m), Some(yaw)) => {
-                    let flown = (setpoint, velocity, acceleration, thrust_scale);
-                    self.position(&m, yaw, flown, Lateral::Feedback, inp)
-                }
-                _ => self.level(0.0, inp),
-            },
-            Flight::BlindDescent { setpoint, velocity, thrust_scale } => match (inp.motion, inp.yaw_rad) {
-                (Some(m), Some(yaw)) => {
-                    let flown = (setpoint, velocity, Vector3::zeros(), thrust_scale);
-                    self.position(&m, yaw, flown, Lateral::Trim, inp)
-                }
-                _ => self.level(0.0, inp),
-            },
+            Flight::Position { setpoint, velocity, acceleration, thrust_scale } => {
+                self.position_or_level((setpoint, velocity, acceleration, thrust_scale), Lateral::Feedback, inp)
+            }
+            Flight::BlindDescent { setpoint, velocity, thrust_scale } => {
+                self.position_or_level((setpoint, velocity, Vector3::zeros(), thrust_scale), Lateral::Trim, inp)
+            }
             Flight::Level { thrust_offset } => self.level(thrust_offset, inp),
             Flight::Liftoff { thrust_fraction } => {
                 // On the deck: level, no yaw, the searched thrust; the PIDs stay at rest.
@@ -350,6 +342,19 @@ impl FlightController {
             None => 0.0,
         };
         self.sticks(0.0, 0.0, inp.carrier_turn_rate_rps.to_degrees(), self.hover.value() + thrust_offset + correction)
+    }
+
+    /// The position loop on the motion state, or level without one (or without a yaw).
+    fn position_or_level(
+        &mut self,
+        flown: (Vector3<f64>, Vector3<f64>, Vector3<f64>, f64),
+        lateral: Lateral,
+        inp: &ControlInput,
+    ) -> CtrlInput {
+        match (inp.motion, inp.yaw_rad) {
+            (Some(m), Some(yaw)) => self.position(&m, yaw, flown, lateral, inp),
+            _ => self.level(0.0, inp),
+        }
     }
 
     fn position(
