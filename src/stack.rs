@@ -355,6 +355,10 @@ impl FlightStack {
         };
         // Approaching and landing, the UAV is over the deck, in its downwash and ground effect.
         let over_deck = matches!(out.state, State::Approach | State::Landing);
+        // Blind in the landing's last centimetres the controller flies the motion filter's
+        // prediction, and the deck's cushion under it is the one at the predicted height:
+        // left out, the thrust rose by the cushion (3 % at 5 cm) and held the descent back.
+        let cushion_skid = skid.or_else(|| motion.map(|m| self.cfg.mission.skid_height_m(m.position_m.z)));
         let raw = self.controller.step(&ControlInput {
             now_s,
             motion,
@@ -364,7 +368,7 @@ impl FlightStack {
             climb_mps: frame.climb_mps.filter(|_| self.height_rate.trusted()),
             adapt_hover: adapt,
             xy_gain: if over_deck { self.cfg.control.landing_xy_gain } else { 1.0 },
-            skid_height_over_deck_m: skid.filter(|_| over_deck),
+            skid_height_over_deck_m: cushion_skid.filter(|_| over_deck),
             flight: out.flight,
         });
         let request = match out.flight {
@@ -598,6 +602,46 @@ mod tests {
             pan_rad.to_degrees(),
             want.to_degrees()
         );
+    }
+
+    #[test]
+    fn blind_in_the_landing_the_thrust_still_allows_for_the_decks_cushion() {
+        let (mut stack, mut at, flying) = in_the_air_at_the_tracking_position();
+        let cfg = StackConfig::default();
+        let mut t = 0.0;
+        let mut asked = false;
+        // The UAV is wherever the mission's setpoint puts it: down to 5 cm over the deck.
+        let mut thrust_seen = 0.0;
+        while stack.state() != State::Landing || cfg.mission.skid_height_m(at.z) > 0.05 {
+            t += 0.004;
+            let tracking = stack.state() == State::Tracking;
+            let command = (tracking && !asked).then_some(Command::Approach);
+            asked |= tracking;
+            let out = stack.step(&frame_from(at, t, false), &flying, command, t);
+            assert_eq!(out.refused, None);
+            at = out.setpoint.unwrap_or(at);
+            if let AutopilotRequest::Sticks(c) = out.request {
+                thrust_seen = f64::from(c.thrust);
+            }
+            assert!(t < 30.0, "no landing ({:?})", stack.state());
+        }
+        // Blind for 0.2 s (below the blind-landing height the descent goes on); the
+        // estimate goes stale after 80 ms and the controller flies the prediction. The
+        // cushion under it is the predicted height's: without it the thrust would climb
+        // by the cushion's 3 % once the last pose goes stale (1.2 % in the first step).
+        let cushion = cfg.control.ground_effect.thrust_ratio(0.05);
+        assert!(cushion > 1.02, "{cushion}");
+        let mut thrust = thrust_seen;
+        for _ in 0..50 {
+            t += 0.004;
+            let blind = FrameInput { slots: [None; 4], ..frame_from(at, t, false) };
+            let out = stack.step(&blind, &flying, None, t);
+            assert_eq!(out.state, State::Landing);
+            let AutopilotRequest::Sticks(c) = out.request else { panic!("{:?}", out.request) };
+            let step = f64::from(c.thrust) / thrust - 1.0;
+            assert!(step.abs() < 0.3 * (cushion - 1.0), "at {t:.3} s the thrust {thrust} → {}", c.thrust);
+            thrust = f64::from(c.thrust);
+        }
     }
 
     #[test]
