@@ -810,6 +810,8 @@ pub struct Mission {
     last_step_s: Option<f64>,
     switch_was_on: Option<bool>,
     auto_takeoff_pending: bool,
+    /// Why the automatic take-off waits, as last told.
+    auto_takeoff_waits_for: Option<&'static str>,
     /// The motor stop gesture runs until the motors are off (disarm, end of landing,
     /// motors running without a mission).
     stopping: bool,
@@ -833,6 +835,7 @@ impl Mission {
             last_step_s: None,
             switch_was_on: None,
             auto_takeoff_pending: cfg.auto_takeoff,
+            auto_takeoff_waits_for: None,
             stopping: false,
             approach_held: false,
             battery_low_since_s: None,
@@ -991,21 +994,34 @@ impl Mission {
         self.switch_was_on = Some(inp.serial_switch_on);
         let on_deck = matches!(self.state(), State::Idle | State::Landed);
         let switch_takeoff = switched_on && self.cfg.takeoff_on_switch && on_deck;
-        let command = inp.command.or(switch_takeoff.then_some(Command::Takeoff)).or_else(|| {
-            (self.auto_takeoff_pending
-                && self.state() == State::Idle
-                && !inp.flying
-                && inp.position_m.is_some()
-                && inp.serial_switch_on)
-                .then(|| {
-                    self.auto_takeoff_pending = false;
-                    Command::Takeoff
-                })
-        });
+        let auto_takeoff = inp.command.is_none()
+            && !switch_takeoff
+            && self.auto_takeoff_pending
+            && self.state() == State::Idle
+            && !inp.flying
+            && inp.position_m.is_some()
+            && inp.serial_switch_on;
+        let command = inp.command.or((switch_takeoff || auto_takeoff).then_some(Command::Takeoff));
+        let mut notice = None;
         if let Some(cmd) = command {
             let (t, r) = self.handle_command(cmd, inp);
             transition = t.or(transition);
-            refused = r;
+            if auto_takeoff {
+                // Nobody asked, so nobody is answered: a condition that passes (the
+                // autopilot's first status word not yet in, one lost to a byte error)
+                // holds the take-off back until it clears, and is told once.
+                match r {
+                    Some(r) if r.retry_later => {
+                        if self.auto_takeoff_waits_for != Some(r.reason) {
+                            notice = Some(format!("automatic take-off waits: {}", r.reason));
+                        }
+                        self.auto_takeoff_waits_for = Some(r.reason);
+                    }
+                    _ => self.auto_takeoff_pending = false,
+                }
+            } else {
+                refused = r;
+            }
         }
 
         if self.stopping && inp.flying && inp.gesture_given_up {
@@ -1058,7 +1074,6 @@ impl Mission {
             transition = self.begin_approach(inp, &format!("battery low ({v:.2} V): landing"));
         }
 
-        let mut notice = None;
         let flight = match self.phase {
             Phase::Idle | Phase::Landed => self.on_deck(inp, &mut transition),
             Phase::Manual => Flight::Release,
@@ -1627,6 +1642,29 @@ mod tests {
         assert_eq!(m.step(&input(stop + 0.1, Some(pad), true)).flight, Flight::StopMotors);
         assert_eq!(m.step(&input(stop + 0.2, Some(pad), false)).flight, Flight::Off);
         assert_eq!(m.state(), State::Landed);
+    }
+
+    #[test]
+    fn an_automatic_takeoff_held_back_by_a_passing_condition_starts_once_it_clears() {
+        let pad = Some(cfg().landing_position());
+        let mut m = Mission::new(cfg());
+        // The pattern is in view before the autopilot's first status word has arrived
+        // (or while one was lost to a byte error), then the battery reads low for a moment.
+        let mut i = input(0.0, pad, false);
+        i.autopilot = AutopilotStatus::default();
+        let out = m.step(&i);
+        assert_eq!(out.state, State::Idle);
+        assert!(out.notice.is_some_and(|n| n.contains("no status from the autopilot")), "told why it waits");
+        let mut i = input(0.1, pad, false);
+        i.battery_v = Some(5.0);
+        let out = m.step(&i);
+        assert_eq!(out.state, State::Idle);
+        assert!(out.notice.is_some_and(|n| n.contains("battery too low")), "told the new reason");
+        assert_eq!(m.step(&input(0.2, pad, false)).state, State::Start, "taken off once all is well");
+        // One take-off per start: after the landing it waits for a command.
+        let mut m = Mission::new(cfg());
+        assert_eq!(m.step(&input(0.0, pad, false)).state, State::Start);
+        assert!(!m.auto_takeoff_pending);
     }
 
     #[test]
