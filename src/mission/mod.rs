@@ -1023,6 +1023,10 @@ impl Mission {
                 refused = r;
             }
         }
+        if self.state() == State::Start {
+            // One take-off per start, whoever asked for it.
+            self.auto_takeoff_pending = false;
+        }
 
         if self.stopping && inp.flying && inp.gesture_given_up {
             // Never leave the motors running silently.
@@ -1665,6 +1669,22 @@ mod tests {
         let mut m = Mission::new(cfg());
         assert_eq!(m.step(&input(0.0, pad, false)).state, State::Start);
         assert!(!m.auto_takeoff_pending);
+        // A take-off commanded before the automatic one could start counts as it: back on
+        // the deck (the pilot took over, then handed back with the motors off), none follows.
+        let mut m = Mission::new(cfg());
+        let mut i = input(0.0, None, false);
+        i.command = Some(Command::Takeoff);
+        i.position_m = pad;
+        i.autopilot = AutopilotStatus::default();
+        assert!(m.step(&i).refused.is_some());
+        let mut i = input(0.1, pad, false);
+        i.command = Some(Command::Takeoff);
+        assert_eq!(m.step(&i).state, State::Start);
+        let mut off = input(0.2, pad, true);
+        off.serial_switch_on = false;
+        assert_eq!(m.step(&off).state, State::Manual);
+        assert_eq!(m.step(&input(0.3, pad, false)).state, State::Idle);
+        assert_eq!(m.step(&input(0.4, pad, false)).state, State::Idle, "no second take-off");
     }
 
     #[test]
