@@ -124,7 +124,8 @@ fn a_blind_spell_in_the_last_centimetres_does_not_slide_the_uav_off_the_pad() {
     // No frames for 0.3 s at 19.2 s, on the rotating carrier: most flights are then in
     // the last 10 cm of the descent, which goes on blind. Flown on the motion filter's
     // prediction, one of 96 landed outside the area and the spread along y was 2.9 cm;
-    // with only the trim sideways all land, 2.4 cm and at most 8 cm from the centre.
+    // with only the trim sideways (and the deck's cushion allowed for) all land, 2.2 cm
+    // and at most about 8 cm from the centre.
     let (summary, _) = montecarlo::run(&stalled("rotate-cw", 19.2, 0.3), &Config::default(), 96, 1, &|_, _| {});
     let t = &summary.touchdown;
     assert_eq!(summary.succeeded, 96, "{:?}", summary.failures);
